@@ -4,8 +4,8 @@
 Measures, in one run and interleaved (so a change of machine load hits all of them alike):
 
 * ``pingpong_rtt_us``: the raw two-process rclpy round trip with the loop's QoS, message type
-  and wait primitive (a JointState with two doubles out, one back, hand-driven wait sets and
-  serialized messages, as in the nodes): the floor for one lockstep step;
+  and wait primitive (a ``Measurement`` out, a ``Control`` back, hand-driven wait sets, the
+  wire codec and publisher-GID takes, as in the nodes): the floor for one lockstep step;
 * ``pingpong_executor_rtt_us``: the same round trip through ``SingleThreadedExecutor``
   (message objects, callbacks), for comparison;
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
@@ -55,15 +55,9 @@ SPINSTAND_TARGET_S = 120.0
 def _peer(role: str, n: int, ts_s: float = 1e-4) -> int:
     import rclpy
     from rclpy.node import Node
-    from sensor_msgs.msg import JointState
 
-    from hdd_common.ros import (
-        InputWaiter,
-        JointStateEncoder,
-        decode_joint_state,
-        lockstep_qos,
-        stamp_of,
-    )
+    from hdd_common import topics, wire
+    from hdd_common.ros import InputWaiter, create_publisher, create_subscription, stamp_of
 
     rclpy.init()
     node = Node(f'bench_{role.replace("-", "_")}', start_parameter_services=False)
@@ -71,32 +65,38 @@ def _peer(role: str, n: int, ts_s: float = 1e-4) -> int:
         ping = role.startswith('ping')
         out_t, in_t = (PING, PONG) if ping else (PONG, PING)
         executor = role.endswith('executor')
-        pub = node.create_publisher(JointState, out_t, lockstep_qos())
+        meas_t = topics.Topic(PING, topics.MEASUREMENT.type, True, 'bench')
+        ctrl_t = topics.Topic(PONG, topics.U_LINEAR.type, True, 'bench')
+        out, inp = (meas_t, ctrl_t) if ping else (ctrl_t, meas_t)
         if executor:
-            return _executor_peer(node, pub, in_t, ping, n, ts_s)
-        sub = node.create_subscription(JointState, in_t, lambda _m: None, lockstep_qos(),
-                                       raw=True)
-        waiter = InputWaiter(node, [(in_t, sub)])
-        meas = JointStateEncoder(['y', 'd'], n_position=2)
-        reply = JointStateEncoder(['vcm'], n_effort=1)
+            return _executor_peer(node, create_publisher(node, out), inp, ping, n, ts_s)
+        pub = create_publisher(node, out)
+        sub = create_subscription(node, inp)
+        waiter = InputWaiter(node, [(inp, sub)])
         if not ping:
             while True:
                 waiter.wait(60.0)
-                while (buf := waiter.take(0)) is not None:
-                    f = decode_joint_state(buf)
+                while (r := waiter.take(0)) is not None:
+                    f, gid = r
                     if f.sec == END_SEC:
                         return 0
-                    pub.publish(reply.pack(f.sec, f.nanosec, effort=(-f.position[0],)))
+                    waiter.pins[0] = gid  # as the peers do: the plant's writer only
+                    pub.publish(wire.CONTROL.encode(f.sec, f.nanosec, -f.y_um))
         _await_match(pub, sub)
-        # WARMUP round trips, then the timed ones.
-        for k in range(WARMUP + n):
-            if k == WARMUP:
+        # One round trip pins the replier (as the plant pins its peers), WARMUP more, then the
+        # timed ones.
+        pub.publish(wire.MEASUREMENT.encode(*stamp_of(0, ts_s), 0.0, 0.5))
+        while (r := waiter.take(0)) is None:
+            waiter.wait(10.0)
+        waiter.pins[0] = r[1]
+        for k in range(1, 1 + WARMUP + n):
+            if k == 1 + WARMUP:
                 t0 = time.perf_counter()
             st = stamp_of(k, ts_s)
-            pub.publish(meas.pack(st[0], st[1], (float(k), 0.5)))
+            pub.publish(wire.MEASUREMENT.encode(st[0], st[1], float(k), 0.5))
             waiter.wait_stamped({0: st}, 10.0, k)
         dt = time.perf_counter() - t0
-        pub.publish(meas.pack(END_SEC, 0, (0.0, 0.0)))
+        pub.publish(wire.MEASUREMENT.encode(END_SEC, 0, 0.0, 0.0))
         pub.wait_for_all_acked()
         print(json.dumps({'rtt_us': dt / n * 1e6, 'n': n}))
         return 0
@@ -114,16 +114,16 @@ def _await_match(pub, sub, timeout_s: float = 60.0) -> None:
     time.sleep(0.2)  # both directions matched on both sides
 
 
-def _executor_peer(node, pub, in_t: str, ping: bool, n: int, ts_s: float) -> int:
+def _executor_peer(node, pub, inp, ping: bool, n: int, ts_s: float) -> int:
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
 
     from hdd_common.ros import lockstep_qos, stamp_of
+    from hdd_interfaces.msg import Control, Measurement
 
     state = {'got': None, 'stop': False}
-    out = JointState()
+    out = Control()
 
-    def on_msg(m: JointState) -> None:
+    def on_msg(m) -> None:
         if ping:
             state['got'] = m
             return
@@ -131,11 +131,11 @@ def _executor_peer(node, pub, in_t: str, ping: bool, n: int, ts_s: float) -> int
             state['stop'] = True
             return
         out.header.stamp = m.header.stamp
-        out.name = ['vcm']
-        out.effort = [-m.position[0]]
+        out.u_v = -m.y_um
         pub.publish(out)
 
-    sub = node.create_subscription(JointState, in_t, on_msg, lockstep_qos())
+    sub = node.create_subscription(Control if ping else Measurement, inp.name, on_msg,
+                                   lockstep_qos())
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     if not ping:
@@ -143,14 +143,13 @@ def _executor_peer(node, pub, in_t: str, ping: bool, n: int, ts_s: float) -> int
             ex.spin_once(timeout_sec=60.0)
         return 0
     _await_match(pub, sub)
-    msg = JointState()
-    msg.name = ['y', 'd']
+    msg = Measurement()
     for k in range(WARMUP + n):
         if k == WARMUP:
             t0 = time.perf_counter()
         st = stamp_of(k, ts_s)
         msg.header.stamp.sec, msg.header.stamp.nanosec = st
-        msg.position = [float(k), 0.5]
+        msg.y_um, msg.d_um = float(k), 0.5
         state['got'] = None
         pub.publish(msg)
         while state['got'] is None or (state['got'].header.stamp.sec,

@@ -19,7 +19,15 @@ import pytest
 from conftest import peer_command, script_command
 
 from hdd_common.scenario import StepScenario
-from hdd_sim.graph import GraphError, NodeGraph, load_trace, run_scenario, scenario_parameters
+from hdd_sim.graph import (
+    NODES,
+    GraphError,
+    NodeGraph,
+    load_trace,
+    node_command,
+    run_scenario,
+    scenario_parameters,
+)
 from hdd_sim.graph import write_params_file as write_params
 from hdd_sim.loop import read_trace_csv, simulate
 
@@ -38,6 +46,7 @@ def _assert_same_trace(tr, ref, exact: bool = True) -> None:
 
 
 def _start(graph, sc: StepScenario, trace: Path, **kw) -> dict:
+    kw.setdefault('run_id', 'test-run')
     params = scenario_parameters(sc, trace_path=trace, **kw)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     for name in params:
@@ -133,10 +142,10 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
 
 
 # --------------------------------------------------------------------------------------------
-# Stale and duplicated messages are ignored and counted
+# Messages of other publishers are ignored and counted, never applied
 # --------------------------------------------------------------------------------------------
 
-def test_stale_and_duplicated_messages_are_ignored(graph, tmp_path):
+def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, tmp_path):
     # 30000 samples (about 10 s): room for the injector's own discovery on a loaded machine
     sc = StepScenario(nn='paper-sim', duration_s=3.0)
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
@@ -144,14 +153,81 @@ def test_stale_and_duplicated_messages_are_ignored(graph, tmp_path):
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     injected = json.loads(res.processes['injector'].stdout.strip().splitlines()[-1])
-    assert injected['/hdd/u_linear'] == 2 and injected['/hdd/u_nn'] == 1
+    assert injected['/hdd/u_linear'] == 4 and injected['/hdd/u_nn'] == 1
     tr, summary = load_trace(tmp_path / 't.npz')
-    assert summary['ignored']['/hdd/u_linear'] == 2
-    assert summary['ignored']['/hdd/u_nn'] == 1
+    # Copies, an awaited stamp, a far stamp and a truncated message: none from the pinned
+    # controller, so all are foreign (not even decoded).
+    assert summary['foreign']['/hdd/u_linear'] == 4
+    assert summary['foreign']['/hdd/u_nn'] == 1
+    assert summary['ignored'] == {'/hdd/u_linear': 0, '/hdd/u_nn': 0}
     for peer in ('controller', 'nn'):
-        assert 'ignored a measurement stamped' in res.processes[peer].stderr
-        assert '1 messages ignored' in res.processes[peer].stderr
+        assert 'foreign 1 (' in res.processes[peer].stderr, res.processes[peer].stderr
     _assert_same_trace(tr, simulate(sc))
+
+
+def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_path):
+    sc = StepScenario(nn='paper-sim', duration_s=0.3)
+    graph.start('rogue', peer_command('rogue', '--value', '5.0'))
+    _wait_for_log(graph, 'rogue', '', timeout=5)
+    _start(graph, sc, tmp_path / 't.npz')
+    res = graph.wait(timeout_s=300)
+    assert res.ok, res.describe()
+    sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
+    tr, summary = load_trace(tmp_path / 't.npz')
+    # What the rogue sent after the plant's last take is never counted; the rest is.
+    assert sent > 0 and sent / 2 <= summary['foreign']['/hdd/u_linear'] <= sent
+    _assert_same_trace(tr, simulate(sc))
+
+
+# --------------------------------------------------------------------------------------------
+# Two graphs on one domain
+# --------------------------------------------------------------------------------------------
+
+def _second_graph_params(graph, sc: StepScenario, trace: Path) -> Path:
+    params = scenario_parameters(sc, trace_path=trace, startup_timeout_s=STARTUP_S,
+                                 run_id='second-run')
+    return write_params(graph.log_dir / 'params2.yaml', params)
+
+
+def test_a_second_graph_joining_mid_run_leaves_the_first_intact(graph, tmp_path):
+    sc = StepScenario(nn='paper-sim', duration_s=3.0)
+    _start(graph, sc, tmp_path / 't.npz', run_id='first-run')
+    _wait_for_log(graph, 'plant', 'step 0')
+    pfile = _second_graph_params(graph, StepScenario(nn='paper-sim', duration_s=0.2),
+                                 tmp_path / 't2.npz')
+    for name in ('plant', 'controller', 'nn'):
+        graph.start(f'{name}2', node_command(*NODES[name], params_files=[pfile]))
+    res = graph.wait(timeout_s=300, until=['plant', 'plant2'])
+    assert res.processes['plant'].returncode == 0, res.describe()
+    tr, summary = load_trace(tmp_path / 't.npz')
+    _assert_same_trace(tr, simulate(sc))
+    assert summary['ignored'] == {'/hdd/u_linear': 0, '/hdd/u_nn': 0}
+    assert summary['other_runs'] == ['second-run']
+    second = res.processes['plant2']
+    assert second.returncode == 1, second.stderr
+    assert 'plant: error: collision: another plant runs first-run' in second.stderr
+
+
+def test_two_graphs_started_together_refuse_to_run(graph, tmp_path):
+    sc = StepScenario(nn='off', duration_s=0.2)
+    params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', run_id='run-a',
+                                 startup_timeout_s=STARTUP_S)
+    pa = write_params(graph.log_dir / 'a.yaml', params)
+    pb = _second_graph_params(graph, sc, tmp_path / 't2.npz')
+    for name in ('controller', 'plant'):
+        graph.start(f'{name}_a', node_command(*NODES[name], params_files=[pa]))
+        graph.start(f'{name}_b', node_command(*NODES[name], params_files=[pb]))
+    res = graph.wait(timeout_s=120, until=['plant_a', 'plant_b'])
+    a, b = res.processes['plant_a'], res.processes['plant_b']
+    # Each plant sees the other's description: at least one refuses to start, naming the
+    # other run; one that got through its handshake first runs on untouched.
+    assert 1 in (a.returncode, b.returncode), res.describe()
+    for p, other, trace in ((a, 'second-run', 't.npz'), (b, 'run-a', 't2.npz')):
+        if p.returncode == 1:
+            assert f'plant: error: collision: another plant runs {other}' in p.stderr
+        else:
+            assert p.returncode == 0, p.stderr
+            _assert_same_trace(load_trace(tmp_path / trace)[0], simulate(sc))
 
 
 # --------------------------------------------------------------------------------------------

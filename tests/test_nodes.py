@@ -182,8 +182,8 @@ def test_peer_with_another_sample_period_refuses_the_plant(graph):
     res = graph.wait(timeout_s=120)
     c = res.processes['controller']
     assert c.returncode == 2 and not c.stopped
-    assert ('controller: invalid parameter ts_s=0.0002: the plant samples at ts_s=0.0001'
-            in c.stderr)
+    assert 'controller: invalid parameter ts_s=0.0002: the plant of run ' in c.stderr
+    assert 'samples at ts_s=0.0001' in c.stderr
     assert res.processes['plant'].stopped  # the graph stops the rest after a failure
 
 

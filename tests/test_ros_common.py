@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import random
 import time
 
 import pytest
@@ -11,80 +10,11 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
 
-from hdd_common import ros, topics
+from hdd_common import ros, topics, wire
 from hdd_common.stamps import step_to_ns
-
-# --------------------------------------------------------------------------------------------
-# CDR codec against rclpy's own serialization
-# --------------------------------------------------------------------------------------------
-
-
-def _random_joint_state(rng: random.Random) -> JointState:
-    m = JointState()
-    m.header.stamp.sec = rng.randint(-2**31, 2**31 - 1)
-    m.header.stamp.nanosec = rng.randint(0, 999_999_999)
-    m.header.frame_id = ''.join(rng.choice('abcxyz_é') for _ in range(rng.randint(0, 9)))
-    m.name = [''.join(rng.choice('abw1') for _ in range(rng.randint(0, 6)))
-              for _ in range(rng.randint(0, 5))]
-    for f in ('position', 'velocity', 'effort'):
-        setattr(m, f, [rng.uniform(-1e6, 1e6) for _ in range(rng.randint(0, 5))])
-    return m
-
-
-def test_joint_state_codec_matches_rclpy_serialization():
-    rng = random.Random(7)
-    for _ in range(400):
-        m = _random_joint_state(rng)
-        f = ros.decode_joint_state(serialize_message(m))
-        assert (f.sec, f.nanosec, f.frame_id) == (m.header.stamp.sec, m.header.stamp.nanosec,
-                                                  m.header.frame_id)
-        assert list(f.name) == list(m.name)
-        for fld in ('position', 'velocity', 'effort'):
-            assert list(getattr(f, fld)) == list(getattr(m, fld))
-        ours = ros.encode_joint_state(f.sec, f.nanosec, f.frame_id, f.name, f.position,
-                                      f.velocity, f.effort)
-        assert deserialize_message(ours, JointState) == m
-
-
-def test_encoder_layout_is_fixed_and_checked():
-    enc = ros.JointStateEncoder(['y', 'd'], n_position=2)
-    buf = enc.pack(3, 400, (1.5, -2.25))
-    assert len(buf) == enc.size
-    f = ros.decode_joint_state(buf)
-    assert f == ros.JointStateFrame(3, 400, '', ('y', 'd'), (1.5, -2.25), (), ())
-    with pytest.raises(ValueError, match='layout'):
-        enc.pack(0, 0, (1.0,))
-
-
-def test_decoder_rejects_truncated_and_foreign_bytes():
-    buf = ros.JointStateEncoder(['vcm'], n_effort=1).pack(1, 2, effort=(3.0,))
-    for cut in (3, 11, 20, len(buf) - 1):
-        with pytest.raises(ValueError):
-            ros.decode_joint_state(buf[:cut])
-    with pytest.raises(ValueError):
-        ros.decode_joint_state(b'\x07' + buf[1:])
-
-
-def test_big_endian_joint_state_is_decoded():
-    # CDR_BE encapsulation: stamp, frame_id '', no names, position [2.5], no velocity/effort.
-    body = (b'\x00\x00\x00\x05' + b'\x00\x00\x00\x06' + b'\x00\x00\x00\x01\x00' + b'\x00' * 3
-            + b'\x00\x00\x00\x00' + b'\x00\x00\x00\x01'
-            + b'\x40\x04\x00\x00\x00\x00\x00\x00' + b'\x00' * 8)
-    f = ros.decode_joint_state(b'\x00\x00\x00\x00' + body)
-    assert (f.sec, f.nanosec, f.position) == (5, 6, (2.5,))
-
-
-def test_clock_and_uint64_codecs():
-    c = Clock()
-    c.clock.sec, c.clock.nanosec = 12, 345
-    assert deserialize_message(ros.encode_clock(12, 345), Clock) == c
-    assert ros.decode_uint64(serialize_message(UInt64(data=2**40 + 3))) == 2**40 + 3
-
+from hdd_interfaces.msg import Control, Measurement, RunEnd
 
 # --------------------------------------------------------------------------------------------
 # Stamps, QoS, message types
@@ -97,7 +27,7 @@ def test_stamps_come_from_k(ts_s):
         sec, ns = ros.stamp_of(k, ts_s)
         assert sec * 10**9 + ns == step_to_ns(k, ts_s)
         assert ros.step_of(sec, ns, ts_s) == k
-        m = JointState()
+        m = Control()
         ros.set_header_stamp(m.header, k, ts_s)
         assert ros.header_step(m.header, ts_s) == k
 
@@ -107,17 +37,19 @@ def test_qos_profiles():
     assert q.reliability == ReliabilityPolicy.RELIABLE
     assert q.history == HistoryPolicy.KEEP_LAST and q.depth == topics.LOCKSTEP_QOS_DEPTH
     assert q.durability == DurabilityPolicy.VOLATILE
-    e = ros.qos_for(topics.RUN_END)
-    assert e.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    assert e.reliability == ReliabilityPolicy.RELIABLE
+    for t in topics.LATCHED_TOPICS:
+        e = ros.qos_for(t)
+        assert e.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert e.reliability == ReliabilityPolicy.RELIABLE and e.depth == 1
     for t in topics.PER_SAMPLE_TOPICS:
         assert ros.qos_for(t) == q
 
 
 def test_message_types_resolve():
-    assert ros.message_type(topics.MEASUREMENT) is JointState
+    assert ros.message_type(topics.MEASUREMENT) is Measurement
+    assert ros.message_type(topics.U_LINEAR) is Control
     assert ros.message_type(topics.CLOCK) is Clock
-    assert ros.message_type(topics.RUN_END) is UInt64
+    assert ros.message_type(topics.RUN_END) is RunEnd
 
 
 # --------------------------------------------------------------------------------------------
@@ -193,46 +125,50 @@ def test_require_positive_finite():
 # --------------------------------------------------------------------------------------------
 
 
+A = topics.Topic('/test/a', topics.U_LINEAR.type, True, 'test')
+B = topics.Topic('/test/b', topics.U_LINEAR.type, True, 'test')
+
+
+def _matched(pubs, subs) -> None:
+    end = time.monotonic() + 30.0
+    while not all(p.get_subscription_count() and s.get_publisher_count()
+                  for p in pubs for s in subs):
+        assert time.monotonic() < end, 'no match'
+        time.sleep(0.01)
+    time.sleep(0.3)
+
+
 @pytest.fixture
 def pair(rclpy_context):
     """Two nodes: a sender with publishers on two topics, a receiver with an InputWaiter."""
     tx = Node('tx', context=rclpy_context, start_parameter_services=False)
     rx = Node('rx', context=rclpy_context, start_parameter_services=False)
-    names = ('/test/a', '/test/b')
-    pubs = [tx.create_publisher(JointState, n, ros.lockstep_qos()) for n in names]
-    subs = [(n, rx.create_subscription(JointState, n, lambda _m: None, ros.lockstep_qos(),
-                                       raw=True)) for n in names]
+    pubs = [ros.create_publisher(tx, t) for t in (A, B)]
+    subs = [(t, ros.create_subscription(rx, t)) for t in (A, B)]
     waiter = ros.InputWaiter(rx, subs)
-    end = time.monotonic() + 30.0
-    while not all(p.get_subscription_count() and s.get_publisher_count()
-                  for p, (_, s) in zip(pubs, subs, strict=True)):
-        assert time.monotonic() < end, 'no match'
-        time.sleep(0.01)
-    time.sleep(0.3)
+    _matched(pubs, [s for _, s in subs])
     try:
-        yield pubs, waiter
+        yield pubs, waiter, tx
     finally:
         waiter.destroy()
         tx.destroy_node()
         rx.destroy_node()
 
 
-def _js(k: int, value: float, frame_id: str = '') -> bytes:
-    sec, ns = ros.stamp_of(k, 1e-4)
-    if frame_id == ros.HELLO_FRAME:
-        sec, ns = ros.HELLO_SEC, 0
-    return ros.encode_joint_state(sec, ns, frame_id, ['vcm'], effort=[value])
+def _u(k: int, value: float, frame_id: str = '') -> bytes:
+    if frame_id:
+        return wire.CONTROL.hello(frame_id, 0, value)
+    return wire.CONTROL.encode(*ros.stamp_of(k, 1e-4), value)
 
 
 def test_wait_stamped_ignores_stale_future_and_duplicate(pair):
-    (pa, pb), waiter = pair
+    (pa, pb), waiter, _tx = pair
     k = 50
-    for buf in (_js(k - 1, -1.0), _js(k + 1, -2.0), _js(0, 0.0, ros.HELLO_FRAME),
-                _js(k, 7.0), _js(k, -3.0)):
+    for buf in (_u(k - 1, -1.0), _u(k + 1, -2.0), _u(0, 0.0, 'run'), _u(k, 7.0), _u(k, -3.0)):
         pa.publish(buf)
-    pb.publish(_js(k, 8.0))
+    pb.publish(_u(k, 8.0))
     got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4), 1: ros.stamp_of(k, 1e-4)}, 10.0, k)
-    assert got[0].effort == (7.0,) and got[1].effort == (8.0,)
+    assert got[0].u_v == 7.0 and got[1].u_v == 8.0
     # Whatever else is still queued is taken by the next wait: counted, never applied.
     with pytest.raises(ros.LockstepTimeoutError):
         waiter.wait_stamped({0: ros.stamp_of(k + 5, 1e-4)}, 1.0, k + 5)
@@ -240,9 +176,48 @@ def test_wait_stamped_ignores_stale_future_and_duplicate(pair):
     assert waiter.late_hellos == 1
 
 
+def test_malformed_messages_of_the_pinned_publisher_are_counted_never_applied(pair):
+    (pa, _pb), waiter, _tx = pair
+    k = 9
+    for buf in (_u(k, math.nan), _u(k, 1.0)[:10], b'', _u(k, math.inf),
+                wire.CONTROL.encode(*ros.stamp_of(k, 1e-4), 1.0, frame_id='junk'),
+                _u(k, 4.0)):
+        pa.publish(buf)
+    got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4)}, 10.0, k)
+    assert got[0].u_v == 4.0
+    assert waiter.malformed['/test/a'] == 5
+
+
+def test_a_pinned_input_ignores_every_other_publisher(pair, rclpy_context):
+    (pa, _pb), waiter, tx = pair
+    rogue = Node('rogue', context=rclpy_context, start_parameter_services=False)
+    try:
+        pr = ros.create_publisher(rogue, A)
+        _matched([pr], [waiter._subs[0]])
+        pa.publish(_u(0, 0.0, 'run'))
+        end = time.monotonic() + 10
+        while (r := waiter.take_raw(0)) is None:
+            assert time.monotonic() < end
+            time.sleep(0.01)
+        waiter.pins[0] = r[1]
+        assert ros.participant(r[1]) == ros.participant(r[1][:12] + bytes(4))
+        k = 3
+        for _ in range(5):
+            pr.publish(_u(k, 5.0))
+        pr.publish(b'\x00\x01')  # not even decodable: still only "foreign"
+        pa.publish(_u(k, 1.0))
+        got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4)}, 10.0, k)
+        assert got[0].u_v == 1.0
+        with pytest.raises(ros.LockstepTimeoutError):
+            waiter.wait_stamped({0: ros.stamp_of(k + 1, 1e-4)}, 0.5, k + 1)
+        assert waiter.foreign['/test/a'] == 6 and waiter.malformed['/test/a'] == 0
+    finally:
+        rogue.destroy_node()
+
+
 def test_wait_stamped_times_out_naming_topic_and_step(pair):
-    (pa, _pb), waiter = pair
-    pa.publish(_js(3, 1.0))
+    (pa, _pb), waiter, _tx = pair
+    pa.publish(_u(3, 1.0))
     t0 = time.monotonic()
     with pytest.raises(ros.LockstepTimeoutError) as info:
         waiter.wait_stamped({0: ros.stamp_of(3, 1e-4), 1: ros.stamp_of(3, 1e-4)}, 0.5, 3)
@@ -253,18 +228,18 @@ def test_wait_stamped_times_out_naming_topic_and_step(pair):
 
 
 def test_wait_stamped_hands_other_topics_to_a_callback(pair):
-    (pa, pb), waiter = pair
+    (pa, pb), waiter, _tx = pair
     seen = []
-    pb.publish(_js(4, 2.0))
-    pa.publish(_js(4, 1.0))
+    pb.publish(_u(4, 2.0))
+    pa.publish(_u(4, 1.0))
     end = time.monotonic() + 10
     while not seen and time.monotonic() < end:
         got = waiter.wait_stamped({0: ros.stamp_of(4, 1e-4)}, 10.0, 4,
-                                  on_message=lambda i, f: seen.append((i, f.effort)))
-        assert got[0].effort == (1.0,)
+                                  on_message=lambda i, f: seen.append((i, f.u_v)))
+        assert got[0].u_v == 1.0
         if not seen:
-            pa.publish(_js(4, 1.0))
-    assert seen == [(1, (2.0,))]
+            pa.publish(_u(4, 1.0))
+    assert seen == [(1, 2.0)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,7 +256,7 @@ class _Node(ros.LockstepNode):
     def configure(self) -> None:
         if self.outcome == 'param':
             raise ros.ParameterError('parameter x=-1.0: must be positive and finite')
-        self.pub = self.create_publisher(JointState, '/test/out', 1)
+        self.pub = self.create_publisher(Control, '/test/out', 1)
 
     def run(self) -> int:
         if self.outcome == 'fail':
@@ -299,29 +274,6 @@ def test_run_node_exit_codes(ros_domain, capsys, monkeypatch, outcome, code, lin
     assert ros.run_node(_Node, 'wrapper_test', ['x']) == code
     assert capsys.readouterr().err == line
     assert not rclpy.ok()
-
-
-def test_fast_decoder_equals_the_full_decoder():
-    rng = random.Random(3)
-    dec = ros.JointStateDecoder()
-    layouts = [ros.JointStateEncoder(['vcm'], n_effort=1),
-               ros.JointStateEncoder(['y', 'd'], n_position=2),
-               ros.JointStateEncoder(['f_hat', 'w1', 'w2'], n_position=3),
-               ros.JointStateEncoder(['pivot'], 1, 1, 1),
-               ros.JointStateEncoder(['vcm'], n_effort=1, frame_id='hello')]
-    for _ in range(3000):
-        enc = layouts[rng.randrange(len(layouts))] if rng.random() < 0.1 else layouts[0]
-        n_p, n_v, n_e = enc.lengths
-        buf = enc.pack(rng.randint(0, 9), rng.randint(0, 10**9 - 1),
-                       [rng.uniform(-9, 9) for _ in range(n_p)],
-                       [rng.uniform(-9, 9) for _ in range(n_v)],
-                       [rng.uniform(-9, 9) for _ in range(n_e)])
-        if rng.random() < 0.05 and enc is not layouts[-1]:
-            # frame_id '' is followed by three padding bytes: FastCDR leaves garbage there.
-            buf = buf[:17] + b'\x7f\x7f\x7f' + buf[20:]
-        assert dec(buf) == ros.decode_joint_state(buf)
-    m = _random_joint_state(rng)
-    assert dec(serialize_message(m)) == ros.decode_joint_state(serialize_message(m))
 
 
 def test_shutdown_guard_ends_a_hung_teardown_with_the_runs_code(tmp_path):

@@ -1,62 +1,56 @@
-"""rclpy glue shared by the plant, controller and NN nodes.
+"""rclpy glue shared by the plant, controller, NN and recorder nodes and replay.
 
-What lives here, and why:
+What lives here, and why (the protocol itself: ``docs/topics.md``):
 
 * QoS profiles built from :mod:`hdd_common.topics` (reliable keep-last for everything the loop
-  depends on, transient local for the end-of-run announcement).
-* A CDR codec for the two standard message types on the hot path (``sensor_msgs/JointState``,
-  ``rosgraph_msgs/Clock``). The nodes publish and take serialized bytes (``raw=True``): on this
-  machine rclpy's Python message conversion costs about 20 us per take and 10 us per publish,
-  a sizeable share of a ~250 us lockstep round trip. The bytes are ordinary XCDR1 of the
-  standard types, so every other ROS tool sees normal messages (tests check the codec against
-  ``rclpy.serialization``).
+  depends on, transient local for the run end and the descriptions).
+* :class:`RawTaker`: takes serialized messages together with the publisher's GID (rcl's take;
+  rclpy 7.1 does not report the GID), so that every input is pinned to the peer that joined
+  the run. The messages are encoded by :mod:`hdd_common.wire`, not by rclpy (faster).
 * :class:`InputWaiter`: a hand-driven rcl wait set over raw subscriptions with a wall-clock
   timeout, and :meth:`InputWaiter.wait_stamped`, the lockstep primitive "wait for the message
-  stamped k on these subscriptions; ignore and count everything else". The executor rebuilds its
-  wait set on every spin and costs about twice as much per round trip (see ``NOTES.md``).
+  stamped k on these subscriptions from their pinned publishers; ignore and count everything
+  else". The executor rebuilds its wait set on every spin and costs about twice as much.
+* :class:`LockstepMaster` (plant, replay) and :class:`ReactiveNode` (controller, NN): the two
+  sides of the start handshake, run identity and run end.
 * Parameter declaration with descriptions and validation, and :func:`run_node`, the standard
   ``main()`` wrapper with its exit codes.
 """
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import math
 import os
 import re
-import struct
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
 
-from hdd_common import topics
+from hdd_common import topics, wire
 from hdd_common.stamps import sec_nanosec_to_step, step_to_sec_nanosec
 
 # --------------------------------------------------------------------------------------------
-# Exit codes and protocol constants
+# Exit codes
 # --------------------------------------------------------------------------------------------
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_INVALID_PARAMETER = 2
 EXIT_INTERRUPTED = 130
-
-HELLO_FRAME = 'hello'
-"""``header.frame_id`` of the start handshake probes and of their answers."""
-
-HELLO_SEC = -1
-"""``header.stamp.sec`` of a hello: before t_0, never the stamp of a sample."""
 
 ROS_STANDARD_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 """Parameters rclpy itself declares; a parameter file may set them without an error."""
@@ -76,7 +70,7 @@ def lockstep_qos() -> QoSProfile:
                       depth=topics.LOCKSTEP_QOS_DEPTH, durability=DurabilityPolicy.VOLATILE)
 
 
-def run_end_qos() -> QoSProfile:
+def latched_qos() -> QoSProfile:
     """Reliable, keep-last 1, transient local: a node that subscribes late still gets it."""
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -84,7 +78,7 @@ def run_end_qos() -> QoSProfile:
 
 def qos_for(topic: topics.Topic) -> QoSProfile:
     """The QoS profile of one topic of the graph (publishers and subscribers alike)."""
-    return run_end_qos() if topic is topics.RUN_END else lockstep_qos()
+    return latched_qos() if topic in topics.LATCHED_TOPICS else lockstep_qos()
 
 
 def message_type(topic: topics.Topic) -> type:
@@ -118,212 +112,115 @@ def header_step(header: Any, ts_s: float) -> int:
 
 
 # --------------------------------------------------------------------------------------------
-# CDR codec of sensor_msgs/JointState and rosgraph_msgs/Clock
+# Taking serialized messages with the publisher's GID
 # --------------------------------------------------------------------------------------------
 
-_ENCAP_LE = b'\x00\x01\x00\x00'  # CDR little endian, no options
-_STAMP = struct.Struct('<iI')
+class _Allocator(ctypes.Structure):
+    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
+                ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p),
+                ('state', ctypes.c_void_p)]
 
 
-class JointStateFrame(NamedTuple):
-    """A decoded ``sensor_msgs/JointState``: header fields and the four arrays."""
-
-    sec: int
-    nanosec: int
-    frame_id: str
-    name: tuple[str, ...]
-    position: tuple[float, ...]
-    velocity: tuple[float, ...]
-    effort: tuple[float, ...]
+class _Uint8Array(ctypes.Structure):  # rcl_serialized_message_t
+    _fields_ = [('buffer', ctypes.POINTER(ctypes.c_uint8)), ('buffer_length', ctypes.c_size_t),
+                ('buffer_capacity', ctypes.c_size_t), ('allocator', _Allocator)]
 
 
-def _pad(n: int, align: int) -> int:
-    return (-n) % align
+GID_SIZE = 16
+"""``RMW_GID_STORAGE_SIZE`` of Jazzy; the first 12 bytes name the DDS participant."""
 
 
-def _cdr_string(s: str, offset: int) -> tuple[bytes, int]:
-    data = s.encode('utf-8') + b'\x00'
-    pad = b'\x00' * _pad(offset, 4)
-    out = pad + struct.pack('<I', len(data)) + data
-    return out, offset + len(out)
+class _Gid(ctypes.Structure):
+    _fields_ = [('implementation_identifier', ctypes.c_char_p),
+                ('data', ctypes.c_uint8 * GID_SIZE)]
 
 
-class JointStateEncoder:
-    """Serializer of JointState messages with a fixed frame_id, names and array lengths.
-
-    Everything but the stamp and the numbers is precomputed, so :meth:`pack` costs about one
-    ``struct.pack`` call.
-
-    Parameters
-    ----------
-    names : sequence of str
-        ``name`` array.
-    n_position, n_velocity, n_effort : int
-        Lengths of the three double arrays.
-    frame_id : str
-        ``header.frame_id``.
-    """
-
-    def __init__(self, names: Sequence[str], n_position: int = 0, n_velocity: int = 0,
-                 n_effort: int = 0, frame_id: str = '') -> None:
-        self.names = tuple(names)
-        self.lengths = (n_position, n_velocity, n_effort)
-        parts = []
-        off = 8  # after the stamp; offsets are relative to the end of the encapsulation
-        chunk, off = _cdr_string(frame_id, off)
-        parts.append(chunk)
-        parts.append(b'\x00' * _pad(off, 4) + struct.pack('<I', len(self.names)))
-        off += _pad(off, 4) + 4
-        for nm in self.names:
-            chunk, off = _cdr_string(nm, off)
-            parts.append(chunk)
-        fmt = '<'
-        for n in self.lengths:
-            pad4 = _pad(off, 4)
-            off += pad4 + 4
-            fmt += f'{pad4}xI'
-            if n:
-                pad8 = _pad(off, 8)
-                off += pad8 + 8 * n
-                fmt += f'{pad8}x{n}d'
-        self._prefix = b''.join(parts)
-        self._arrays = struct.Struct(fmt)
-        self.size = 4 + off
-
-    def pack(self, sec: int, nanosec: int, position: Sequence[float] = (),
-             velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
-        """Serialized message (encapsulation header included) for one stamp and values."""
-        n_p, n_v, n_e = self.lengths
-        if len(position) != n_p or len(velocity) != n_v or len(effort) != n_e:
-            raise ValueError(f'array lengths {len(position)}, {len(velocity)}, {len(effort)} '
-                             f'do not match the layout {self.lengths}')
-        args = []
-        for n, vals in ((n_p, position), (n_v, velocity), (n_e, effort)):
-            args.append(n)
-            args.extend(vals)
-        return (_ENCAP_LE + _STAMP.pack(sec, nanosec) + self._prefix
-                + self._arrays.pack(*args))
+class _MessageInfo(ctypes.Structure):  # rmw_message_info_t
+    _fields_ = [('source_timestamp', ctypes.c_int64), ('received_timestamp', ctypes.c_int64),
+                ('publication_sequence_number', ctypes.c_uint64),
+                ('reception_sequence_number', ctypes.c_uint64), ('publisher_gid', _Gid),
+                ('from_intra_process', ctypes.c_bool)]
 
 
-def encode_joint_state(sec: int, nanosec: int, frame_id: str = '', name: Sequence[str] = (),
-                       position: Sequence[float] = (), velocity: Sequence[float] = (),
-                       effort: Sequence[float] = ()) -> bytes:
-    """Serialize one JointState (general form; build a :class:`JointStateEncoder` to reuse)."""
-    enc = JointStateEncoder(name, len(position), len(velocity), len(effort), frame_id)
-    return enc.pack(sec, nanosec, position, velocity, effort)
+_RCL_RET_OK = 0
+_RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
 
 
-def decode_joint_state(buf: bytes) -> JointStateFrame:
-    """Deserialize a JointState from its CDR bytes (either endianness).
-
-    Raises
-    ------
-    ValueError
-        If the buffer is truncated or not CDR.
-    """
-    if len(buf) < 12 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise ValueError('not a CDR-encapsulated message')
-    e = '<' if buf[1] == 1 else '>'
-    u32 = struct.Struct(e + 'I')
-    mv = memoryview(buf)[4:]
+def _cdll(name: str) -> ctypes.CDLL:
+    # rclpy has loaded the library already; dlopen by soname returns that very instance.
     try:
-        sec, nanosec = struct.unpack_from(e + 'iI', mv, 0)
-        off = 8
-
-        def string(off: int) -> tuple[str, int]:
-            off += _pad(off, 4)
-            (n,) = u32.unpack_from(mv, off)
-            off += 4
-            if n == 0 or off + n > len(mv):
-                raise ValueError('bad string length')
-            s = bytes(mv[off:off + n - 1]).decode('utf-8')
-            return s, off + n
-
-        frame_id, off = string(off)
-        off += _pad(off, 4)
-        (count,) = u32.unpack_from(mv, off)
-        off += 4
-        names = []
-        for _ in range(count):
-            s, off = string(off)
-            names.append(s)
-        arrays = []
-        for _ in range(3):
-            off += _pad(off, 4)
-            (n,) = u32.unpack_from(mv, off)
-            off += 4
-            if n:
-                off += _pad(off, 8)
-                arrays.append(struct.unpack_from(f'{e}{n}d', mv, off))
-                off += 8 * n
-            else:
-                arrays.append(())
-    except struct.error as exc:
-        raise ValueError(f'truncated JointState: {exc}') from None
-    return JointStateFrame(sec, nanosec, frame_id, tuple(names), *arrays)
+        return ctypes.CDLL(name)
+    except OSError:
+        return ctypes.CDLL(os.path.join(sys.prefix, 'lib', name))
 
 
-class JointStateDecoder:
-    """:func:`decode_joint_state` with a fast path for a repeated layout.
+_RCL = None
 
-    A lockstep topic carries the same frame_id, names and array lengths in every message, so
-    the bytes around the numbers repeat. The decoder remembers them from the last message
-    decoded in full (if it had at most one non-empty array) and then only compares those bytes
-    and unpacks the numbers: about a third of the cost. Anything else (another layout, padding
-    bytes that differ, big endian) takes the full path, so the result is always the same.
+
+def _rcl():
+    global _RCL
+    if _RCL is None:
+        rcl, rcutils = _cdll('librcl.so'), _cdll('librcutils.so')
+        take = rcl.rcl_take_serialized_message
+        take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
+                         ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        take.restype = ctypes.c_int
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_Uint8Array),
+                                                     ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_Uint8Array)]
+        _RCL = (take, rcutils)
+    return _RCL
+
+
+class RawTaker:
+    """Takes one serialized message and the GID of the publisher that sent it.
+
+    rclpy 7.1's ``take_message`` reports timestamps and sequence numbers but not the
+    publisher's GID, which pinning an input to the peer that joined the run needs; rcl's own
+    ``rcl_take_serialized_message`` fills the whole ``rmw_message_info_t``. One reusable buffer
+    per taker; the call costs a few microseconds, like rclpy's own take.
     """
-
-    __slots__ = ('_size', '_head', '_tail', '_v_at', '_tail_at', '_values', '_template',
-                 '_which')
 
     def __init__(self) -> None:
-        self._size = -1
+        self._take, self._rcutils = _rcl()
+        self._buf = _Uint8Array()
+        alloc = self._rcutils.rcutils_get_default_allocator()
+        if self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._buf), 512,
+                                                  ctypes.byref(alloc)) != 0:
+            raise MemoryError('rcutils_uint8_array_init failed')
+        self._info = _MessageInfo()
+        self._buf_ref = ctypes.byref(self._buf)
+        self._info_ref = ctypes.byref(self._info)
+        self._gid_at = ctypes.addressof(self._info.publisher_gid.data)
 
-    def __call__(self, buf: bytes) -> JointStateFrame:
-        """Decode one serialized JointState."""
-        if len(buf) == self._size:
-            v_at = self._v_at
-            if (buf[12:v_at] == self._head and buf[self._tail_at:] == self._tail
-                    and buf[:2] == b'\x00\x01'):
-                sec, nanosec = _STAMP.unpack_from(buf, 4)
-                arrays = [(), (), ()]
-                arrays[self._which] = self._values.unpack_from(buf, v_at)
-                t = self._template
-                return JointStateFrame(sec, nanosec, t.frame_id, t.name, *arrays)
-        f = decode_joint_state(buf)
-        self._learn(buf, f)
-        return f
+    def take(self, subscription_pointer: int) -> tuple[bytes, bytes] | None:
+        """``(serialized message, publisher GID)`` or None if there is no message.
 
-    def _learn(self, buf: bytes, f: JointStateFrame) -> None:
-        arrays = (f.position, f.velocity, f.effort)
-        nonempty = [i for i, a in enumerate(arrays) if a]
-        if buf[:2] != b'\x00\x01' or len(nonempty) != 1:
-            self._size = -1
-            return
-        which = nonempty[0]
-        n = len(arrays[which])
-        # Re-encode to find where the numbers sit (the layout is fully determined).
-        enc = JointStateEncoder(f.name, *(len(a) for a in arrays), frame_id=f.frame_id)
-        ref = enc.pack(f.sec, f.nanosec, f.position, f.velocity, f.effort)
-        if len(ref) != len(buf):
-            self._size = -1
-            return
-        # The numbers end where the remaining (empty) arrays' counts begin.
-        tail_len = 4 * (2 - which)
-        tail_at = len(buf) - tail_len
-        self._values = struct.Struct(f'<{n}d')
-        self._head = bytes(buf[12:tail_at - 8 * n])
-        self._tail = bytes(buf[tail_at:])
-        self._tail_at = tail_at
-        self._v_at = tail_at - 8 * n
-        self._which = which
-        self._template = f
-        self._size = len(buf)
+        Parameters
+        ----------
+        subscription_pointer : int
+            ``Subscription.handle.pointer`` (the ``rcl_subscription_t`` address).
+        """
+        rc = self._take(subscription_pointer, self._buf_ref, self._info_ref, None)
+        if rc == _RCL_RET_OK:
+            return (ctypes.string_at(self._buf.buffer, self._buf.buffer_length),
+                    ctypes.string_at(self._gid_at, GID_SIZE))
+        if rc == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+            return None
+        raise RuntimeError(f'rcl_take_serialized_message failed with code {rc}')
+
+    def __del__(self) -> None:
+        try:
+            self._rcutils.rcutils_uint8_array_fini(self._buf_ref)
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
 
 
-def encode_clock(sec: int, nanosec: int) -> bytes:
-    """Serialized ``rosgraph_msgs/Clock`` for one stamp."""
-    return _ENCAP_LE + _STAMP.pack(sec, nanosec)
+def participant(gid: bytes) -> bytes:
+    """The DDS participant (GUID prefix) of an endpoint GID: every topic of one node shares it."""
+    return gid[:12]
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,12 +251,17 @@ class LockstepTimeoutError(RuntimeError):
 class InputWaiter:
     """A hand-driven rcl wait set over raw subscriptions plus the SIGINT/SIGTERM guard.
 
+    Every message is taken with its publisher's GID (:class:`RawTaker`) and decoded by the
+    topic's codec (:mod:`hdd_common.wire`). A subscription can be *pinned* to the publisher
+    that joined the run (:attr:`pins`): a message from any other publisher is never decoded,
+    only counted in :attr:`foreign`.
+
     Parameters
     ----------
     node : rclpy.node.Node
         The node that owns the subscriptions.
-    subscriptions : sequence of (str, Subscription)
-        Topic name (for messages) and a subscription created with ``raw=True``.
+    subscriptions : sequence of (Topic, Subscription)
+        The topic and a subscription of it created with ``raw=True``.
     passive : iterable of str
         Topics that never wake the waiting thread: they are only drained (taken without
         blocking) at the end of every :meth:`wait_stamped`, unless awaited. The plant collects
@@ -368,28 +270,40 @@ class InputWaiter:
 
     Attributes
     ----------
+    pins : dict of int to bytes
+        Subscription index -> GID of the only publisher whose messages count.
     ignored : dict of str to int
-        Per topic, the messages :meth:`wait_stamped` discarded: stale, future or duplicated
-        stamps (never applied).
+        Per topic, well-formed messages of the pinned publisher that :meth:`wait_stamped`
+        discarded: stale, future or duplicated stamps (never applied).
+    foreign : dict of str to int
+        Per topic, messages from a publisher other than the pinned one (never decoded).
+    malformed : dict of str to int
+        Per topic, messages that do not decode, or carry non-finite numbers or an unknown
+        ``frame_id`` (never applied).
     late_hellos : int
-        Handshake answers that arrived after the handshake (harmless, not counted as faults).
+        Handshake messages that arrived after the handshake (harmless, not counted as faults).
     """
 
-    def __init__(self, node: Node, subscriptions: Sequence[tuple[str, Any]],
+    def __init__(self, node: Node, subscriptions: Sequence[tuple[topics.Topic, Any]],
                  passive: Iterable[str] = ()) -> None:
         self._context = node.context
-        self.names = [name for name, _ in subscriptions]
+        self.topics = [t for t, _ in subscriptions]
+        self.names = [t.name for t in self.topics]
         self._subs = [sub for _, sub in subscriptions]
         self._handles = [sub.handle for sub in self._subs]
         self._pointers = [h.pointer for h in self._handles]
+        self._codecs = [wire.codec(t.type) for t in self.topics]
         passive = set(passive)
         self._passive = [i for i, n in enumerate(self.names) if n in passive]
         self._active = [i for i, n in enumerate(self.names) if n not in passive]
         self._guard = SignalHandlerGuardCondition(node.context)
         self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, node.context.handle)
-        self._decoders = [JointStateDecoder() for _ in self._subs]
+        self._taker = RawTaker()
         self._last = -1
+        self.pins: dict[int, bytes] = {}
         self.ignored = dict.fromkeys(self.names, 0)
+        self.foreign = dict.fromkeys(self.names, 0)
+        self.malformed = dict.fromkeys(self.names, 0)
         self.late_hellos = 0
 
     def destroy(self) -> None:
@@ -400,10 +314,31 @@ class InputWaiter:
         """Position of topic ``name`` in the wait set."""
         return self.names.index(name)
 
-    def take(self, i: int) -> bytes | None:
-        """Take one serialized message from subscription ``i`` (None if there is none)."""
-        r = self._handles[i].take_message(self._subs[i].msg_type, True)
-        return None if r is None else r[0]
+    def counts(self) -> dict[str, dict[str, int]]:
+        """``{'ignored': ..., 'foreign': ..., 'malformed': ...}``, each per topic."""
+        return {'ignored': dict(self.ignored), 'foreign': dict(self.foreign),
+                'malformed': dict(self.malformed)}
+
+    def take_raw(self, i: int) -> tuple[bytes, bytes] | None:
+        """``(serialized message, publisher GID)`` from subscription ``i``, or None."""
+        return self._taker.take(self._pointers[i])
+
+    def take(self, i: int) -> tuple[Any, bytes] | None:
+        """``(frame, publisher GID)`` of the next message of subscription ``i`` that is from
+        its pinned publisher (if any) and decodes; None when there is none left. Everything
+        else taken on the way is counted."""
+        name = self.names[i]
+        pin = self.pins.get(i)
+        while (r := self._taker.take(self._pointers[i])) is not None:
+            buf, gid = r
+            if pin is not None and gid != pin:
+                self.foreign[name] += 1
+                continue
+            try:
+                return self._codecs[i].decode(buf), gid
+            except wire.WireError:
+                self.malformed[name] += 1
+        return None
 
     def wait(self, timeout_s: float, include: Iterable[int] = (),
              only: Sequence[int] | None = None) -> list[int]:
@@ -443,13 +378,14 @@ class InputWaiter:
 
     def wait_stamped(self, expected: Mapping[int, tuple[int, int]], timeout_s: float,
                      step: int | None = None,
-                     on_message: Callable[[int, JointStateFrame], None] | None = None,
-                     ) -> dict[int, JointStateFrame]:
-        """Wait for one JointState with a given stamp on each of several subscriptions.
+                     on_message: Callable[[int, Any], None] | None = None,
+                     ) -> dict[int, Any]:
+        """Wait for one message with a given stamp on each of several subscriptions.
 
         Every message taken on the way that is not an awaited one (another stamp, or a second
-        copy of an awaited stamp) is discarded and counted in :attr:`ignored`; hello frames
-        are discarded silently. Messages on subscriptions not in ``expected`` are handed to
+        copy of an awaited stamp) is discarded and counted in :attr:`ignored`; messages of
+        other publishers in :attr:`foreign`, undecodable or non-finite ones in
+        :attr:`malformed`. Messages on subscriptions not in ``expected`` are handed to
         ``on_message`` (the plant collects ``nn_state`` that way) or discarded.
 
         Parameters
@@ -465,7 +401,7 @@ class InputWaiter:
 
         Returns
         -------
-        dict of int to JointStateFrame
+        dict of int to frame
             The awaited message of every subscription in ``expected``.
 
         Raises
@@ -475,7 +411,7 @@ class InputWaiter:
         ExternalShutdownException
             On SIGINT/SIGTERM.
         """
-        got: dict[int, JointStateFrame] = {}
+        got: dict[int, Any] = {}
         deadline = time.monotonic() + timeout_s
         while len(got) < len(expected):
             pending = [i for i in expected if i not in got]
@@ -501,24 +437,25 @@ class InputWaiter:
         return got
 
     def _drain(self, i: int, stamp: tuple[int, int] | None, got: dict,
-               on_message: Callable[[int, JointStateFrame], None] | None) -> None:
+               on_message: Callable[[int, Any], None] | None) -> None:
         """Take every message of subscription ``i``; keep the one stamped ``stamp``."""
-        decode = self._decoders[i]
-        while (buf := self.take(i)) is not None:
-            try:
-                f = decode(buf)
-            except ValueError:
-                self.ignored[self.names[i]] += 1
-                continue
-            if stamp is None:
+        name = self.names[i]
+        while (r := self.take(i)) is not None:
+            f = r[0]
+            if f.frame_id:
+                if wire.hello_run_id(f.frame_id) is not None:
+                    self.late_hellos += 1
+                else:
+                    self.malformed[name] += 1
+            elif not wire.finite_frame(f):
+                self.malformed[name] += 1
+            elif stamp is None:
                 if on_message is not None:
                     on_message(i, f)
-            elif f.frame_id == HELLO_FRAME:
-                self.late_hellos += 1
             elif f.sec == stamp[0] and f.nanosec == stamp[1] and i not in got:
                 got[i] = f
             else:
-                self.ignored[self.names[i]] += 1
+                self.ignored[name] += 1
 
 
 # --------------------------------------------------------------------------------------------
@@ -799,11 +736,176 @@ def wall_deadline(timeout_s: float) -> float:
     return time.monotonic() + timeout_s if timeout_s > 0.0 else math.inf
 
 
-def decode_uint64(buf: bytes) -> int:
-    """Value of a serialized ``std_msgs/UInt64`` (the run end)."""
-    if len(buf) < 12 or buf[0] != 0:
-        raise ValueError('not a CDR-encapsulated UInt64')
-    return struct.unpack_from('<Q' if buf[1] == 1 else '>Q', buf, 4)[0]
+def domain_id() -> str:
+    """This process's ``ROS_DOMAIN_ID`` (for messages naming a collision)."""
+    return os.environ.get('ROS_DOMAIN_ID', '0') or '0'
+
+
+def _gid_hex(gid: bytes) -> str:
+    return gid.hex()
+
+
+# --------------------------------------------------------------------------------------------
+# The master side of the lockstep (plant, replay's open-loop driver)
+# --------------------------------------------------------------------------------------------
+
+class LockstepMaster:
+    """The master's side of the protocol: run id, description, start handshake, run end.
+
+    Creates the measurement, plant-description and run-end publishers, a subscription of
+    every required input (pinned, during the handshake, to the publisher whose hello answer
+    for this run arrived first) and one of the plant descriptions on the domain (another
+    master on the domain is a collision). ``docs/topics.md`` has the protocol.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that owns the endpoints.
+    inputs : sequence of Topic
+        Inputs the loop waits for; each is a required peer of the handshake.
+    run_id : str
+        The run's id.
+    description : sequence
+        The :data:`~hdd_common.wire.PLANT_DESCRIPTION` fields after ``run_id``.
+    passive : iterable of str
+        Inputs that do not wake the loop (see :class:`InputWaiter`).
+    """
+
+    HELLO_PERIOD_S = 0.05
+    COLLISION_CHECK_EVERY = 1000  # samples between checks for another master mid-run
+
+    def __init__(self, node: Node, inputs: Sequence[topics.Topic], *, run_id: str,
+                 description: Sequence[Any], passive: Iterable[str] = ()) -> None:
+        self.node = node
+        self.run_id = run_id
+        self.pub_meas = create_publisher(node, topics.MEASUREMENT)
+        self.pub_desc = create_publisher(node, topics.PLANT_DESCRIPTION)
+        self.pub_end = create_publisher(node, topics.RUN_END)
+        self._desc = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description)
+        subs = [(t, create_subscription(node, t)) for t in inputs]
+        self.waiter = InputWaiter(node, subs, passive=passive)
+        desc_sub = create_subscription(node, topics.PLANT_DESCRIPTION)
+        self._others = InputWaiter(node, [(topics.PLANT_DESCRIPTION, desc_sub)])
+        self.other_runs: dict[str, str] = {}  # run id -> participant, other masters seen
+        self.handshake_s = math.nan
+        self.hellos = 0
+
+    def other_masters(self) -> list[tuple[str, str]]:
+        """Drain the plant descriptions: ``(run id, participant hex)`` of masters first seen
+        now on this domain (this master's own description excluded)."""
+        new = []
+        while (r := self._others.take(0)) is not None:
+            f, gid = r
+            if f.run_id != self.run_id and f.run_id not in self.other_runs:
+                self.other_runs[f.run_id] = participant(gid).hex()
+                new.append((f.run_id, self.other_runs[f.run_id]))
+        return new
+
+    def _collision(self, run_id: str, part: str) -> NodeError:
+        return NodeError(f'collision: another plant runs {run_id} (participant {part}) on '
+                         f'ROS_DOMAIN_ID {domain_id()}; one graph per domain, start this one '
+                         'on another ROS_DOMAIN_ID')
+
+    def handshake(self, startup_timeout_s: float,
+                  unmatched: Callable[[], list[str]] = list) -> None:
+        """Publish the description, then probe with hellos until every input answered once
+        for this run (so all matched), and until ``unmatched()`` is empty.
+
+        Raises
+        ------
+        NodeError
+            Another master on the domain, two publishers answering for one input, or
+            ``unmatched()`` not empty at the deadline.
+        LockstepTimeoutError
+            An input that never answered, naming it.
+        """
+        waiter = self.waiter
+        self.pub_desc.publish(self._desc)
+        t_start = time.monotonic()
+        deadline = t_start + startup_timeout_s
+        need = set(range(len(waiter.names)))
+        answered: set[int] = set()
+        seq = 0
+        while True:
+            for rid, part in self.other_masters():
+                raise self._collision(rid, part)
+            now = time.monotonic()
+            if answered == need:
+                missing = unmatched()
+                if not missing:
+                    break
+                if now >= deadline:
+                    raise NodeError(f"timeout: no matched subscription on {', '.join(missing)}"
+                                    f' within {startup_timeout_s:g} s (wall) of the start '
+                                    'handshake; does the recorder record them?')
+                waiter.wait(min(0.005, deadline - now), only=())  # SIGINT-aware poll
+                continue
+            if now >= deadline:
+                missing = [waiter.names[i] for i in sorted(need - answered)]
+                raise LockstepTimeoutError(missing, None, startup_timeout_s,
+                                           what='answering the start handshake',
+                                           hint='is every peer running on this ROS_DOMAIN_ID?')
+            self.pub_meas.publish(wire.MEASUREMENT.hello(self.run_id, seq))
+            seq += 1
+            next_hello = min(now + self.HELLO_PERIOD_S, deadline)
+            while time.monotonic() < next_hello and answered != need:
+                for i in waiter.wait(next_hello - time.monotonic(), need):
+                    self._answers(i, answered)
+        self.hellos = seq
+        self.handshake_s = time.monotonic() - t_start
+        self.node.get_logger().info(
+            f'run {self.run_id}: every peer answered after {seq} hello(s), '
+            f'{self.handshake_s:.2f} s; step 0')
+
+    def _answers(self, i: int, answered: set[int]) -> None:
+        waiter = self.waiter
+        name = waiter.names[i]
+        while (r := waiter.take_raw(i)) is not None:
+            buf, gid = r
+            pin = waiter.pins.get(i)
+            if pin is not None and gid != pin:
+                # A second publisher answering this run: two graphs (or two peers of one
+                # role) on one domain. Never let it in; refuse to start.
+                try:
+                    f = waiter._codecs[i].decode(buf)
+                except wire.WireError:
+                    f = None
+                if f is not None and wire.hello_run_id(f.frame_id) == self.run_id:
+                    raise NodeError(f'collision: two publishers answered run {self.run_id} on '
+                                    f'{name} (participants {participant(pin).hex()} and '
+                                    f'{participant(gid).hex()}); one graph per ROS_DOMAIN_ID')
+                waiter.foreign[name] += 1
+                continue
+            try:
+                f = waiter._codecs[i].decode(buf)
+            except wire.WireError:
+                waiter.malformed[name] += 1
+                continue
+            rid = wire.hello_run_id(f.frame_id)
+            if rid == self.run_id:
+                waiter.pins[i] = gid
+                answered.add(i)
+            elif rid is not None:
+                waiter.foreign[name] += 1  # an answer to another master's probe
+            else:
+                waiter.ignored[name] += 1
+
+    def check_mid_run(self, k: int) -> None:
+        """Every :attr:`COLLISION_CHECK_EVERY` samples: log a master that appeared on the
+        domain (its messages never reach the loop: every input is pinned)."""
+        if k % self.COLLISION_CHECK_EVERY == 0:
+            for rid, part in self.other_masters():
+                self.node.get_logger().warning(
+                    f'another plant runs {rid} (participant {part}) on ROS_DOMAIN_ID '
+                    f'{domain_id()}; its messages are ignored')
+
+    def announce_end(self, n: int, last_stamp: tuple[int, int], timeout_s: float) -> None:
+        """Publish the run end (transient local) and wait until every subscriber has it."""
+        self.pub_end.publish(wire.RUN_END.encode(*last_stamp, self.run_id, n))
+        # Transient local keeps it for late joiners; wait until the current ones have it.
+        if not self.pub_end.wait_for_all_acked(Duration(seconds=timeout_s)):
+            self.node.get_logger().warning('run end not acknowledged by every subscriber '
+                                           f'within {timeout_s:g} s')
 
 
 # --------------------------------------------------------------------------------------------
@@ -813,14 +915,19 @@ def decode_uint64(buf: bytes) -> int:
 class ReactiveNode(LockstepNode):
     """Base of the controller and NN nodes: one output per measurement, nothing else.
 
-    The loop blocks on the measurement and run-end subscriptions (no timers, no executor).
-    A hello probe is answered on every output topic without touching the core; a measurement
-    stamped with the next expected t_k goes to :meth:`on_sample`; any other stamp is ignored
-    and counted. The node exits 0 on the run end, 1 if the plant stays silent for longer than
-    ``startup_timeout_s`` before its first message or ``timeout_s`` afterwards.
+    The loop blocks on the measurement, run-end and plant-description subscriptions (no
+    timers, no executor). The node joins exactly one run: the first whose hello it sees (or
+    the one named by the ``run_id`` parameter), once that plant's description has arrived
+    and its ``ts_s`` is the node's. It then pins the measurement and the run end to that
+    plant, announces its own description for the run, and answers that run's hellos on every
+    output topic without touching the core; hellos of any other run are never answered. A
+    measurement of the plant stamped with the next expected t_k goes to :meth:`on_sample`;
+    anything else is ignored and counted. The node exits 0 on its run's end, 1 if the plant
+    stays silent for longer than ``startup_timeout_s`` before its first message or
+    ``timeout_s`` afterwards.
 
-    Subclasses set ``ts_s``, ``timeout_s``, ``startup_timeout_s`` in :meth:`configure` and call
-    :meth:`create_peer_topics`.
+    Subclasses set ``ts_s``, ``timeout_s``, ``startup_timeout_s``, ``join_run_id`` in
+    :meth:`configure` and call :meth:`create_peer_topics`.
     """
 
     PEER_PARAMS = (
@@ -830,54 +937,81 @@ class ReactiveNode(LockstepNode):
         ParamSpec('startup_timeout_s', 60.0,
                   'wall seconds to wait for the first message of the plant (its start '
                   'handshake) before giving up and exiting 1'),
+        ParamSpec('run_id', '',
+                  "join only the run with this id (an orchestrator's choice); empty: the "
+                  'first run whose start handshake this node sees'),
     )
 
     ts_s: float
     timeout_s: float
     startup_timeout_s: float
+    join_run_id: str = ''
 
-    def create_peer_topics(self, outputs: Sequence[tuple[topics.Topic, Sequence[str]]]) -> list:
-        """Create the measurement and run-end subscriptions and the output publishers.
+    def create_peer_topics(self, outputs: Sequence[topics.Topic],
+                           description: topics.Topic) -> list:
+        """Create the subscriptions, the output publishers and the description publisher.
 
         Parameters
         ----------
-        outputs : sequence of (Topic, names)
-            Output topics and the ``name`` array of their hello answers.
+        outputs : sequence of Topic
+            Output topics (answers to the hello go to each).
+        description : Topic
+            The topic of this node's description.
 
         Returns
         -------
         list of Publisher
             The output publishers, in the order of ``outputs``.
         """
-        meas = self.create_subscription(message_type(topics.MEASUREMENT), topics.MEASUREMENT.name,
-                                        _ignore, lockstep_qos(), raw=True)
-        end = self.create_subscription(message_type(topics.RUN_END), topics.RUN_END.name,
-                                       _ignore, run_end_qos(), raw=True)
-        self._waiter = InputWaiter(self, [(topics.MEASUREMENT.name, meas),
-                                          (topics.RUN_END.name, end)])
-        pubs = [self.create_publisher(message_type(t), t.name, lockstep_qos()) for t, _ in outputs]
-        self._hello = [(p, JointStateEncoder(names, frame_id=HELLO_FRAME))
-                       for p, (_, names) in zip(pubs, outputs, strict=True)]
+        subs = [(t, create_subscription(self, t))
+                for t in (topics.MEASUREMENT, topics.RUN_END, topics.PLANT_DESCRIPTION)]
+        self._waiter = InputWaiter(self, subs)
+        pubs = [create_publisher(self, t) for t in outputs]
+        self._outputs = [(p, wire.codec(t.type)) for p, t in zip(pubs, outputs, strict=True)]
+        self._pub_desc = create_publisher(self, description)
+        self._desc_codec = wire.codec(description.type)
         self.samples = 0
-        self.ignored = 0
-        self._decode = JointStateDecoder()
+        self.run_id: str | None = None
+        self.foreign_hellos = 0
+        self._plants: dict[bytes, Any] = {}  # participant -> its latest description
         return pubs
+
+    def description(self) -> tuple:
+        """This node's description fields after ``run_id`` (subclass hook)."""
+        raise NotImplementedError  # pragma: no cover
 
     def on_sample(self, sec: int, nanosec: int, y_um: float, d_um: float) -> None:
         """Compute and publish the outputs of one sample (subclass hook)."""
         raise NotImplementedError  # pragma: no cover
 
-    def _check_hello(self, f: JointStateFrame) -> None:
-        # The plant's hello carries its ts_s: a peer sampling at another rate would compute
-        # other stamps and never match one, so refuse early with a clear line.
-        if len(f.position) >= 1 and f.position[0] != self.ts_s:
-            raise ParameterError(f'parameter ts_s={self.ts_s!r}: the plant samples at '
-                                 f'ts_s={f.position[0]!r}')
+    def _on_hello(self, f: Any, gid: bytes) -> None:
+        """A probe: join its run if free, answer it if it is this node's run."""
+        rid = wire.hello_run_id(f.frame_id)
+        waiter = self._waiter
+        if self.run_id is None:
+            if self.join_run_id and rid != self.join_run_id:
+                self.foreign_hellos += 1
+                return
+            desc = self._plants.get(participant(gid))
+            if desc is None or desc.run_id != rid:
+                return  # its description is still on the way; the plant probes again
+            if desc.ts_s != self.ts_s:
+                raise ParameterError(f'parameter ts_s={self.ts_s!r}: the plant of run {rid} '
+                                     f'samples at ts_s={desc.ts_s!r}')
+            self.run_id = rid
+            waiter.pins[0] = gid
+            self._plant = participant(gid)
+            self._pub_desc.publish(self._desc_codec.encode(0, 0, rid, *self.description()))
+            self.get_logger().info(f'joined run {rid}')
+        elif rid != self.run_id or gid != waiter.pins[0]:
+            self.foreign_hellos += 1  # serving a run already: never answer another plant
+            return
+        for pub, codec in self._outputs:
+            pub.publish(codec.hello(rid, f.nanosec))
 
     def run(self) -> int:
         """The reactive loop (see the class docstring); returns the exit code."""
         waiter = self._waiter
-        meas_i = waiter.index(topics.MEASUREMENT.name)
         log = self.get_logger()
         k = 0
         sec, nanosec = stamp_of(0, self.ts_s)
@@ -891,37 +1025,65 @@ class ReactiveNode(LockstepNode):
                 limit = self.timeout_s if heard else self.startup_timeout_s
                 state = f'after sample {k - 1}' if k else 'before the run'
                 raise NodeError(f'no message on {topics.MEASUREMENT.name} for {limit:g} s '
-                                  f'(wall) {state}: the plant is gone')
+                                f'(wall) {state}: the plant is gone')
+            progressed = False
             for i in ready:
-                while (buf := waiter.take(i)) is not None:
-                    if i != meas_i:
-                        n = decode_uint64(buf)
-                        if n != self.samples:
-                            raise NodeError(f'run end announces {n} samples but '
-                                              f'{self.samples} were processed')
-                        log.info(f'run end after {n} samples; {self.ignored} messages ignored')
-                        return EXIT_OK
-                    try:
-                        f = self._decode(buf)
-                    except ValueError:
-                        self.ignored += 1
-                        continue
-                    if f.frame_id == HELLO_FRAME:
-                        self._check_hello(f)
-                        for pub, enc in self._hello:
-                            pub.publish(enc.pack(f.sec, f.nanosec))
-                    elif f.sec == sec and f.nanosec == nanosec and len(f.position) >= 2:
-                        self.on_sample(sec, nanosec, f.position[0], f.position[1])
+                while (r := waiter.take(i)) is not None:
+                    f, gid = r
+                    if i == 2:  # a plant description
+                        self._plants[participant(gid)] = f
+                    elif i == 1:  # a run end
+                        if self.run_id is None or f.run_id != self.run_id or (
+                                participant(gid) != self._plant):
+                            waiter.foreign[topics.RUN_END.name] += 1
+                            continue
+                        return self._end(f.samples)
+                    elif f.frame_id:
+                        if wire.hello_run_id(f.frame_id) is None:
+                            waiter.malformed[topics.MEASUREMENT.name] += 1
+                            continue
+                        self._on_hello(f, gid)
+                        progressed = progressed or self.run_id is not None
+                    elif self.run_id is None:
+                        waiter.foreign[topics.MEASUREMENT.name] += 1
+                    elif f.sec == sec and f.nanosec == nanosec and wire.finite_frame(f):
+                        self.on_sample(sec, nanosec, f.y_um, f.d_um)
                         self.samples += 1
                         k += 1
                         sec, nanosec = stamp_of(k, self.ts_s)
+                        progressed = True
                     else:
-                        self.ignored += 1
+                        waiter.ignored[topics.MEASUREMENT.name] += 1
                         log.warning(f'ignored a measurement stamped {f.sec}.{f.nanosec:09d} '
                                     f'while awaiting sample {k}')
-            heard = True
-            deadline = wall_deadline(self.timeout_s)
+            if progressed:
+                heard = True
+                deadline = wall_deadline(self.timeout_s)
+
+    def _end(self, n: int) -> int:
+        if n != self.samples:
+            raise NodeError(f'run {self.run_id} ended after {n} samples but {self.samples} '
+                            'were processed')
+        counts = self._waiter.counts()
+        odd = {k: sum(v.values()) for k, v in counts.items()}
+        self.get_logger().info(
+            f'run {self.run_id} ended after {n} samples; ignored {odd["ignored"]}, foreign '
+            f'{odd["foreign"]} (hellos of other runs {self.foreign_hellos}), malformed '
+            f'{odd["malformed"]}')
+        return EXIT_OK
+
+
+def create_publisher(node: Node, topic: topics.Topic):
+    """A publisher of ``topic`` with its message class and QoS."""
+    return node.create_publisher(message_type(topic), topic.name, qos_for(topic))
+
+
+def create_subscription(node: Node, topic: topics.Topic):
+    """A raw subscription of ``topic`` (never called back: nothing spins these nodes)."""
+    return node.create_subscription(message_type(topic), topic.name, _ignore, qos_for(topic),
+                                    raw=True)
 
 
 def _ignore(_msg: Any) -> None:
     """Subscription callback that is never called (no executor spins these nodes)."""
+

@@ -3,8 +3,9 @@
 No rclpy import here, so the pure core, the bag tools and the docs generator can use them;
 :mod:`hdd_common.ros` turns the QoS settings into ``rclpy`` profiles.
 
-All per-sample topics use ``sensor_msgs/msg/JointState`` (it carries a header, which lockstep
-needs) with ``header.stamp`` = t_k from :mod:`hdd_common.stamps`.
+Every per-sample topic has its own ``hdd_interfaces`` message (fields named with their units)
+stamped ``header.stamp`` = t_k from :mod:`hdd_common.stamps`; :mod:`hdd_common.wire` encodes
+them.
 """
 
 from __future__ import annotations
@@ -24,37 +25,53 @@ class Topic:
     description: str
 
 
+IF = 'hdd_interfaces/msg'
+
 MEASUREMENT = Topic(
-    f'{NAMESPACE}/measurement', 'sensor_msgs/msg/JointState', True,
-    "plant -> controller, NN: name=['y', 'd'], position=[y(k) um, d(k) um]")
+    f'{NAMESPACE}/measurement', f'{IF}/Measurement', True,
+    'plant -> controller, NN: y_um = y(k), d_um = d(k); hello probes of the start handshake')
 U_LINEAR = Topic(
-    f'{NAMESPACE}/u_linear', 'sensor_msgs/msg/JointState', True,
-    "controller -> plant: name=['vcm'], effort=[u_L(k) V]")
+    f'{NAMESPACE}/u_linear', f'{IF}/Control', True,
+    'controller -> plant: u_v = u_L(k), V')
 U_NN = Topic(
-    f'{NAMESPACE}/u_nn', 'sensor_msgs/msg/JointState', True,
-    "NN -> plant: name=['vcm'], effort=[u_NL(k) V]")
+    f'{NAMESPACE}/u_nn', f'{IF}/Control', True,
+    'NN -> plant: u_v = u_NL(k), V')
 NN_STATE = Topic(
-    f'{NAMESPACE}/nn_state', 'sensor_msgs/msg/JointState', False,
-    "NN: name=['f_hat', 'w1', ..., 'wl'], position=[f_hat(k) V, w(k) V...]; w(k) is the "
-    'weight vector that produced u_NL(k)')
+    f'{NAMESPACE}/nn_state', f'{IF}/NnState', False,
+    'NN: f_hat_v = f_hat(k), weights_v = w(k), the weights that produced u_NL(k)')
 PLANT_TRUTH = Topic(
-    f'{NAMESPACE}/plant_truth', 'sensor_msgs/msg/JointState', False,
-    "plant: name=['pivot'], position=[pivot y_bar(k) um], velocity=[dy_bar/dt(k) um/s], "
-    'effort=[true f_V V, mean over [t_k, t_k+1)]; published after the step is integrated')
+    f'{NAMESPACE}/plant_truth', f'{IF}/PlantTruth', False,
+    'plant: pivot_um, pivot_velocity_um_s at t_k and f_true_v, the mean true f_V over '
+    '[t_k, t_k+1); published after the step is integrated')
 CLOCK = Topic(
     '/clock', 'rosgraph_msgs/msg/Clock', False,
     'plant: simulated time t_k, every sample; for tools and use_sim_time nodes only')
 RUN_END = Topic(
-    f'{NAMESPACE}/run_end', 'std_msgs/msg/UInt64', False,
-    'plant: number of samples of the finished run; every node exits 0 on it (transient local)')
+    f'{NAMESPACE}/run_end', f'{IF}/RunEnd', False,
+    'plant: run id and number of samples of the finished run; every peer of that run exits '
+    'on it (transient local)')
 
 RECORDER_ACK = Topic(
-    f'{NAMESPACE}/recorder_ack', 'sensor_msgs/msg/JointState', True,
-    'recorder -> plant: empty JointState stamped t_k once every per-sample message of sample k '
-    'is written; the plant waits for ack(k-1) before integrating step k, so nothing is dropped')
+    f'{NAMESPACE}/recorder_ack', f'{IF}/RecorderAck', True,
+    'recorder -> plant: stamped t_k once every per-sample message of sample k is written; the '
+    'plant waits for ack(k-1) before integrating step k, so nothing is dropped')
+
+PLANT_DESCRIPTION = Topic(
+    f'{NAMESPACE}/description/plant', f'{IF}/PlantDescription', False,
+    'plant: run id, plant model, scenario and plant parameters, number of samples '
+    '(transient local, before step 0)')
+CONTROLLER_DESCRIPTION = Topic(
+    f'{NAMESPACE}/description/controller', f'{IF}/ControllerDescription', False,
+    'controller: the run it joined, its kind and parameters (transient local)')
+NN_DESCRIPTION = Topic(
+    f'{NAMESPACE}/description/nn', f'{IF}/NnDescription', False,
+    'NN: the run it joined and its whole RbfConfig (transient local)')
 
 PER_SAMPLE_TOPICS = (MEASUREMENT, U_LINEAR, U_NN, NN_STATE, PLANT_TRUTH, CLOCK)
-ALL_TOPICS = (*PER_SAMPLE_TOPICS, RUN_END, RECORDER_ACK)
+DESCRIPTION_TOPICS = (PLANT_DESCRIPTION, CONTROLLER_DESCRIPTION, NN_DESCRIPTION)
+LATCHED_TOPICS = (RUN_END, *DESCRIPTION_TOPICS)
+"""Reliable, transient local: a node that subscribes late still gets the last message."""
+ALL_TOPICS = (*PER_SAMPLE_TOPICS, RUN_END, RECORDER_ACK, *DESCRIPTION_TOPICS)
 
 # Reliable keep-last with a depth far above the one message in flight per topic: lockstep
 # never has more than one unanswered sample, so nothing is ever dropped, and keep-last never

@@ -1,7 +1,8 @@
 """ROS 2 node of the linear controller: u_L(k) = -C(z)(y(k) - d(k)), one output per sample.
 
 Subscribes ``/hdd/measurement`` (y(k), d(k)) and ``/hdd/run_end``; publishes ``/hdd/u_linear``
-stamped with the measurement's t_k. Purely reactive (see :class:`hdd_common.ros.ReactiveNode`):
+stamped with the measurement's t_k, and its description on ``/hdd/description/controller``
+once it has joined a run. Purely reactive (see :class:`hdd_common.ros.ReactiveNode`):
 no timers, no wall-clock pacing; it exits 0 when the plant announces the end of the run.
 
 Run it::
@@ -17,9 +18,9 @@ from __future__ import annotations
 
 import sys
 
-from hdd_common import topics
+from hdd_common import topics, wire
+from hdd_common.describe import controller_description
 from hdd_common.ros import (
-    JointStateEncoder,
     NodeError,
     ParameterError,
     ParamSpec,
@@ -73,11 +74,18 @@ class ControllerNode(ReactiveNode):
         self.ts_s = v['ts_s']
         self.timeout_s = v['timeout_s']
         self.startup_timeout_s = v['startup_timeout_s']
+        self.join_run_id = v['run_id']
         self.ctrl.reset()
-        (self._pub,) = self.create_peer_topics([(topics.U_LINEAR, ['vcm'])])
-        self._enc = JointStateEncoder(['vcm'], n_effort=1)
+        self._description = controller_description(v['kind'], self.ctrl, v)
+        (self._pub,) = self.create_peer_topics([topics.U_LINEAR],
+                                               topics.CONTROLLER_DESCRIPTION)
+        self._pack = wire.CONTROL.encode
         self.get_logger().info(f"{v['kind']} controller, ts_s={self.ts_s!r}: waiting for the "
                                'plant')
+
+    def description(self) -> tuple:
+        """Kind, gains and C(z) (``ControllerDescription``)."""
+        return self._description
 
     def on_sample(self, sec: int, nanosec: int, y_um: float, d_um: float) -> None:
         """u_L(k) = ctrl.update(y, d), published stamped t_k."""
@@ -85,7 +93,7 @@ class ControllerNode(ReactiveNode):
             u = self.ctrl.update(y_um, d_um)
         except FloatingPointError as exc:
             raise NodeError(str(exc)) from None
-        self._pub.publish(self._enc.pack(sec, nanosec, effort=(u,)))
+        self._pub.publish(self._pack(sec, nanosec, u))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -2,7 +2,8 @@
 
 Subscribes ``/hdd/measurement`` (y(k), d(k)) and ``/hdd/run_end``; publishes ``/hdd/u_nn``
 (u_NL(k)) and then ``/hdd/nn_state`` (f_hat(k) and w(k), the weights that produced u_NL(k)),
-both stamped with the measurement's t_k. Purely reactive, like the controller node.
+both stamped with the measurement's t_k, and its whole configuration on
+``/hdd/description/nn`` once it has joined a run. Purely reactive, like the controller node.
 
 The configuration is a named one (``config``, see :data:`hdd_nn.rbf.CONFIG_NAMES`); every field
 can be overridden by its own parameter, whose default is the named configuration's value.
@@ -18,9 +19,9 @@ from __future__ import annotations
 import math
 import sys
 
-from hdd_common import topics
+from hdd_common import topics, wire
+from hdd_common.describe import nn_description
 from hdd_common.ros import (
-    JointStateEncoder,
     NodeError,
     ParameterError,
     ParamSpec,
@@ -100,15 +101,19 @@ class NnNode(ReactiveNode):
         self.ts_s = v['ts_s']
         self.timeout_s = v['timeout_s']
         self.startup_timeout_s = v['startup_timeout_s']
+        self.join_run_id = v['run_id']
         self.nn = RbfCompensator(cfg)
         self.nn.reset()
-        state_names = ['f_hat', *(f'w{i + 1}' for i in range(cfg.n_nodes))]
         self._pub_u, self._pub_state = self.create_peer_topics(
-            [(topics.U_NN, ['vcm']), (topics.NN_STATE, state_names)])
-        self._enc_u = JointStateEncoder(['vcm'], n_effort=1)
-        self._enc_state = JointStateEncoder(state_names, n_position=1 + cfg.n_nodes)
+            [topics.U_NN, topics.NN_STATE], topics.NN_DESCRIPTION)
+        self._pack_u = wire.CONTROL.encode
+        self._pack_state = wire.NN_STATE.encode
         self.get_logger().info(f'RBF add-on {name!r}, {cfg.n_nodes} nodes, law {cfg.law}, '
                                f'ts_s={self.ts_s!r}: waiting for the plant')
+
+    def description(self) -> tuple:
+        """The whole RbfConfig (``NnDescription``)."""
+        return nn_description(self.config)
 
     def on_sample(self, sec: int, nanosec: int, y_um: float, d_um: float) -> None:
         """u_NL(k), f_hat(k) = nn.update(y, d); publish u_NL first (the plant waits for it)."""
@@ -116,9 +121,9 @@ class NnNode(ReactiveNode):
             u_nl, f_hat = self.nn.update(y_um, d_um)
         except NonFiniteError as exc:
             raise NodeError(str(exc)) from None
-        self._pub_u.publish(self._enc_u.pack(sec, nanosec, effort=(u_nl,)))
-        self._pub_state.publish(self._enc_state.pack(sec, nanosec,
-                                                     (f_hat, *self.nn.weights_v.tolist())))
+        self._pub_u.publish(self._pack_u(sec, nanosec, u_nl))
+        self._pub_state.publish(self._pack_state(sec, nanosec, f_hat,
+                                                 self.nn.weights_v.tolist()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -42,28 +42,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from rclpy.duration import Duration
 
-from hdd_common import topics
+from hdd_common import topics, wire
+from hdd_common.describe import new_run_id, plant_description
 from hdd_common.ros import (
     EXIT_OK,
-    HELLO_FRAME,
-    HELLO_SEC,
-    InputWaiter,
-    JointStateEncoder,
+    LockstepMaster,
     LockstepNode,
-    LockstepTimeoutError,
     NodeError,
     ParameterError,
     ParamSpec,
     core_error,
+    create_publisher,
     declare_parameters,
-    decode_joint_state,
-    encode_clock,
-    lockstep_qos,
-    message_type,
     require_positive_finite,
-    run_end_qos,
     run_node,
     stamp_of,
     step_of,
@@ -80,11 +72,9 @@ from hdd_plant.spinstand import (
 )
 
 NODE_NAME = 'plant'
-HELLO_PERIOD_S = 0.05
 TRACE_COLUMNS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')
 
 PLANT_MODELS = ('peng', 'spinstand')
-MATCH_POLL_S = 0.005  # recorder readers still to match: poll period of the handshake, s
 
 MODEL_PARAM = ParamSpec(
     'plant_model', PLANT_MODELS[0],
@@ -103,6 +93,7 @@ RUN_PARAMS = (
               '/hdd/recorder_ack (and match /clock and /hdd/plant_truth), and step k waits for '
               'its ack of sample k-1'),
     ParamSpec('trace_path', '', "write the run's trace here ('.npz' or '.csv'; empty: none)"),
+    ParamSpec('run_id', '', "the run's id, announced to every peer (empty: a fresh UUID)"),
     ParamSpec('record_weights', False,
               'with use_nn and trace_path: also collect /hdd/nn_state (w(k) and f_hat(k)) '
               'for the trace; otherwise f_hat(k) = -u_NL(k), its definition, and no weights'),
@@ -221,13 +212,7 @@ class PlantNode(LockstepNode):
         self._create_topics()
 
     def _create_topics(self) -> None:
-        js = message_type(topics.MEASUREMENT)
-        self.pub_meas = self.create_publisher(js, topics.MEASUREMENT.name, lockstep_qos())
-        self.pub_truth = self.create_publisher(js, topics.PLANT_TRUTH.name, lockstep_qos())
-        self.pub_clock = self.create_publisher(message_type(topics.CLOCK), topics.CLOCK.name,
-                                               lockstep_qos())
-        self.pub_end = self.create_publisher(message_type(topics.RUN_END), topics.RUN_END.name,
-                                             run_end_qos())
+        self.run_id = self.v['run_id'] or new_run_id()
         inputs = [topics.U_LINEAR]
         if self.use_nn:
             inputs.append(topics.U_NN)
@@ -235,18 +220,20 @@ class PlantNode(LockstepNode):
             inputs.append(topics.NN_STATE)
         if self.v['wait_for_recorder']:
             inputs.append(topics.RECORDER_ACK)
-        subs = [(t.name, self.create_subscription(message_type(t), t.name, _ignore,
-                                                  lockstep_qos(), raw=True)) for t in inputs]
-        self.waiter = InputWaiter(self, subs, passive=[topics.NN_STATE.name])
+        desc = plant_description(self.model, self.scenario, self.plant.params,
+                                 use_nn=self.use_nn,
+                                 wait_for_recorder=self.v['wait_for_recorder'])
+        self.master = LockstepMaster(self, inputs, run_id=self.run_id, description=desc,
+                                     passive=[topics.NN_STATE.name])
+        self.waiter = self.master.waiter
+        self.pub_meas = self.master.pub_meas
+        self.pub_truth = create_publisher(self, topics.PLANT_TRUTH)
+        self.pub_clock = create_publisher(self, topics.CLOCK)
         idx = {t.name: i for i, t in enumerate(inputs)}
         self.i_ul = idx[topics.U_LINEAR.name]
         self.i_unl = idx.get(topics.U_NN.name)
         self.i_state = idx.get(topics.NN_STATE.name)
         self.i_ack = idx.get(topics.RECORDER_ACK.name)
-        self.enc_meas = JointStateEncoder(['y', 'd'], n_position=2)
-        self.enc_hello = JointStateEncoder(['ts_s', 'n_steps'], n_position=2,
-                                           frame_id=HELLO_FRAME)
-        self.enc_truth = JointStateEncoder(['pivot'], 1, 1, 1)
 
     # -- run ----------------------------------------------------------------------------------
 
@@ -254,26 +241,29 @@ class PlantNode(LockstepNode):
         """Handshake, the lockstep loop, the run end; returns the exit code."""
         log = self.get_logger()
         sc = self.scenario
-        log.info(f"{self._describe()}, NN {'on' if self.use_nn else 'off'}; waiting for "
-                 f"{', '.join(self.waiter.names)}")
-        self._handshake()
+        log.info(f"run {self.run_id}: {self._describe()}, NN {'on' if self.use_nn else 'off'}; "
+                 f"waiting for {', '.join(self.waiter.names)}")
+        self.master.handshake(self.v['startup_timeout_s'], self._unmatched)
         t0 = time.perf_counter()
         rec = self._loop()
         loop_s = time.perf_counter() - t0
         self._finish(rec)
         n = sc.n_steps
         summary = {
+            'run_id': self.run_id,
             'plant_model': self.model,
             'samples': n,
             'loop_wall_s': loop_s,
             'step_us': loop_s / n * 1e6,
-            'handshake_wall_s': self._handshake_s,
-            'ignored': dict(self.waiter.ignored),
+            'handshake_wall_s': self.master.handshake_s,
+            **self.waiter.counts(),
             'late_hellos': self.waiter.late_hellos,
+            'other_runs': sorted(self.master.other_runs),
         }
-        ignored = ', '.join(f'{k} {v}' for k, v in self.waiter.ignored.items())
+        odd = '; '.join(f'{kind} ' + ', '.join(f'{k} {v}' for k, v in per.items())
+                        for kind, per in self.waiter.counts().items())
         log.info(f'run complete: {n} samples, {summary["step_us"]:.1f} us/sample (wall); '
-                 f'ignored messages: {ignored}')
+                 f'messages {odd}')
         if self.trace_path is not None:
             self._write_trace(rec, summary)
         return EXIT_OK
@@ -303,58 +293,15 @@ class PlantNode(LockstepNode):
         return [pub.topic_name for pub in (self.pub_clock, self.pub_truth)
                 if pub.get_subscription_count() < 1]
 
-    def _handshake(self) -> None:
-        """Probe with hellos until every required input answered once (so all matched), and
-        with a recorder until /clock and plant_truth have a matched subscription too."""
-        t_start = time.monotonic()
-        deadline = t_start + self.v['startup_timeout_s']
-        need = set(range(len(self.waiter.names)))
-        answered: set[int] = set()
-        hello = (self.ts_s, float(self.scenario.n_steps))
-        seq = 0
-        while True:
-            now = time.monotonic()
-            if answered == need:
-                unmatched = self._unmatched()
-                if not unmatched:
-                    break
-                # Only the recorder's subscriptions are still to match: poll, no more hellos.
-                if now >= deadline:
-                    raise NodeError(f"timeout: no matched subscription on {', '.join(unmatched)}"
-                                    f" within {self.v['startup_timeout_s']:g} s (wall) of the "
-                                    'start handshake; does the recorder record them?')
-                self.waiter.wait(min(MATCH_POLL_S, deadline - now), only=())  # SIGINT-aware
-                continue
-            if now >= deadline:
-                missing = [self.waiter.names[i] for i in sorted(need - answered)]
-                raise LockstepTimeoutError(missing, None, self.v['startup_timeout_s'],
-                                           what='answering the start handshake',
-                                           hint='is every peer running on this ROS_DOMAIN_ID?')
-            self.pub_meas.publish(self.enc_hello.pack(HELLO_SEC, seq, hello))
-            seq += 1
-            next_hello = min(now + HELLO_PERIOD_S, deadline)
-            while time.monotonic() < next_hello and answered != need:
-                for i in self.waiter.wait(next_hello - time.monotonic(), need):
-                    while (buf := self.waiter.take(i)) is not None:
-                        try:
-                            f = decode_joint_state(buf)
-                        except ValueError:
-                            f = None
-                        if f is not None and f.frame_id == HELLO_FRAME:
-                            answered.add(i)
-                        else:
-                            self.waiter.ignored[self.waiter.names[i]] += 1
-        self._handshake_s = time.monotonic() - t_start
-        self.get_logger().info(f'every peer answered after {seq} hello(s), '
-                               f'{self._handshake_s:.2f} s; step 0')
-
     def _loop(self) -> dict[str, list]:
         """Steps 0 .. n-1; returns the per-sample record."""
         plant, sc, ts = self.plant, self.scenario, self.ts_s
         waiter, timeout = self.waiter, self.v['timeout_s']
         i_ul, i_unl, i_ack = self.i_ul, self.i_unl, self.i_ack
         pub_meas, pub_clock, pub_truth = self.pub_meas, self.pub_clock, self.pub_truth
-        pack_meas, pack_truth = self.enc_meas.pack, self.enc_truth.pack
+        pack_meas, pack_truth, pack_clock = (wire.MEASUREMENT.encode, wire.PLANT_TRUTH.encode,
+                                             wire.CLOCK.encode)
+        check = self.master.check_mid_run
         demand = sc.demand_um
         rec = {c: [] for c in ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'pivot', 'velocity')}
         ys, ds, uls, unls, fts = (rec[c] for c in ('y', 'd', 'u_linear', 'u_nn', 'f_true'))
@@ -367,11 +314,11 @@ class PlantNode(LockstepNode):
             stamp = stamp_of(k, ts)
             y = plant.y_um
             d = demand(k)
-            pub_meas.publish(pack_meas(stamp[0], stamp[1], (y, d)))
-            pub_clock.publish(encode_clock(*stamp))
+            pub_meas.publish(pack_meas(stamp[0], stamp[1], y, d))
+            pub_clock.publish(pack_clock(*stamp))
             if prev is not None:  # truth(k-1): after the step that produced it
-                pub_truth.publish(pack_truth(prev[0], prev[1], (pivs[-1],), (vels[-1],),
-                                             (fts[-1],)))
+                pub_truth.publish(pack_truth(prev[0], prev[1], pivs[-1], vels[-1], fts[-1]))
+            check(k)
             pivs.append(plant.pivot_um)
             vels.append(plant.pivot_velocity_um_s)
             expected = {i_ul: stamp}
@@ -380,8 +327,8 @@ class PlantNode(LockstepNode):
             if i_ack is not None and prev is not None:
                 expected[i_ack] = prev
             got = waiter.wait_stamped(expected, timeout, k, on_state)
-            u_l = got[i_ul].effort[0]
-            u_nl = got[i_unl].effort[0] if i_unl is not None else 0.0
+            u_l = got[i_ul].u_v
+            u_nl = got[i_unl].u_v if i_unl is not None else 0.0
             plant.step(u_l + u_nl)
             ys.append(y)
             ds.append(d)
@@ -390,16 +337,15 @@ class PlantNode(LockstepNode):
             fts.append(plant.f_true_v)
             prev = stamp
         if prev is not None:
-            pub_truth.publish(pack_truth(prev[0], prev[1], (pivs[-1],), (vels[-1],),
-                                         (fts[-1],)))
+            pub_truth.publish(pack_truth(prev[0], prev[1], pivs[-1], vels[-1], fts[-1]))
         return rec
 
     def _on_nn_state(self, i: int, f) -> None:
-        if f.frame_id == HELLO_FRAME:
-            return
         k = step_of(f.sec, f.nanosec, self.ts_s)
-        if 0 <= k < self.scenario.n_steps and k not in self._nn_state and f.position:
-            self._nn_state[k] = f.position
+        first = next(iter(self._nn_state.values()), None)
+        if (0 <= k < self.scenario.n_steps and k not in self._nn_state
+                and (first is None or len(first) == 1 + len(f.weights_v))):
+            self._nn_state[k] = (f.f_hat_v, *f.weights_v)
         else:
             self.waiter.ignored[self.waiter.names[i]] += 1
 
@@ -416,18 +362,12 @@ class PlantNode(LockstepNode):
             got = self.waiter.wait_stamped(expected, self.v['timeout_s'], n - 1,
                                            self._on_nn_state)
             if self.i_state in got:
-                self._nn_state[n - 1] = got[self.i_state].position
+                self._on_nn_state(self.i_state, got[self.i_state])
         if self.i_state is not None and len(self._nn_state) != n:
             missing = sorted(set(range(n)) - set(self._nn_state))
             raise NodeError(f'{topics.NN_STATE.name}: no message for {len(missing)} '
                               f'sample(s), first {missing[0]}')
-        msg = message_type(topics.RUN_END)()
-        msg.data = n
-        self.pub_end.publish(msg)
-        # Transient local keeps it for late joiners; wait until the current ones have it.
-        if not self.pub_end.wait_for_all_acked(Duration(seconds=self.v['timeout_s'])):
-            self.get_logger().warning('run end not acknowledged by every subscriber within '
-                                      f"{self.v['timeout_s']:g} s")
+        self.master.announce_end(n, last, self.v['timeout_s'])
 
     def _write_trace(self, rec: dict[str, list], summary: dict) -> None:
         n = self.scenario.n_steps

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from hdd_common.describe import new_run_id
 from hdd_common.scenario import StepScenario
 from hdd_plant.spinstand import SpinStandScenario
 from hdd_sim.loop import TRACE_COLUMNS, Trace
@@ -426,6 +427,7 @@ class GraphRun:
     summary: dict
     result: GraphResult
     domain_id: int
+    run_id: str
 
 
 Scenario = StepScenario | SpinStandScenario
@@ -435,7 +437,8 @@ Scenario = StepScenario | SpinStandScenario
 def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
                         trace_path: str | Path = '', timeout_s: float = 10.0,
                         startup_timeout_s: float = 60.0, wait_for_recorder: bool = False,
-                        record_weights: bool = False) -> dict[str, dict[str, Any]]:
+                        record_weights: bool = False,
+                        run_id: str = '') -> dict[str, dict[str, Any]]:
     """Parameters of the plant, controller and NN nodes for one scenario.
 
     The NN section is present only when ``scenario.nn != 'off'``. For a
@@ -445,12 +448,13 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
     controller the Section 6 one, as in :func:`hdd_sim.spinstand.loops.stepwise_run`. The
     peers wait longer for the plant than the plant waits for them, so that a dead peer is
     reported by the plant (naming topic and step) before a peer gives up on the silent plant.
+    With ``run_id`` the plant announces that id and the peers join that run only.
     """
     use_nn = scenario.nn != 'off'
     peer_timeout_s = peer_timeout(timeout_s)
     run = {'use_nn': use_nn, 'timeout_s': timeout_s, 'startup_timeout_s': startup_timeout_s,
            'wait_for_recorder': wait_for_recorder, 'trace_path': str(trace_path),
-           'record_weights': record_weights}
+           'record_weights': record_weights, 'run_id': run_id}
     if isinstance(scenario, SpinStandScenario):
         plant = {'plant_model': 'spinstand', 'ts_s': scenario.ts_s,
                  'demand': scenario.demand, 'amplitude_um': scenario.amplitude_um,
@@ -469,10 +473,11 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
         plant['substeps'] = int(substeps)
     out = {'plant': plant,
            'controller': {'kind': kind, 'ts_s': scenario.ts_s, 'timeout_s': peer_timeout_s,
-                          'startup_timeout_s': startup_timeout_s}}
+                          'startup_timeout_s': startup_timeout_s, 'run_id': run_id}}
     if use_nn:
         out['nn'] = {'config': scenario.nn, 'ts_s': scenario.ts_s,
-                     'timeout_s': peer_timeout_s, 'startup_timeout_s': startup_timeout_s}
+                     'timeout_s': peer_timeout_s, 'startup_timeout_s': startup_timeout_s,
+                     'run_id': run_id}
     return out
 
 
@@ -539,7 +544,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  log_dir: str | Path | None = None,
                  extra: Sequence[tuple[str, Sequence[str]]] = (),
                  wait_for_recorder: bool = False, record_weights: bool = False,
-                 executables: Mapping[str, str | Path] | None = None) -> GraphRun:
+                 executables: Mapping[str, str | Path] | None = None,
+                 run_id: str | None = None) -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -568,6 +574,9 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         delivery per sample.
     executables : mapping, optional
         Node name -> executable path (e.g. colcon-installed ones) instead of ``python -m``.
+    run_id : str, optional
+        The run's id (default: a fresh UUID): the plant announces it and the controller and
+        NN join that run only; give a recorder in ``extra`` the same id.
 
     Raises
     ------
@@ -583,7 +592,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         params = scenario_parameters(scenario, substeps=substeps, trace_path=trace_path,
                                      timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
                                      wait_for_recorder=wait_for_recorder,
-                                     record_weights=record_weights)
+                                     record_weights=record_weights,
+                                     run_id=run_id or new_run_id())
         pfile = write_params_file(g.log_dir / 'params.yaml', params)
         files = node_params_files(scenario, pfile)
         (g.log_dir / 'domain_id').write_text(f'{g.domain_id}\n')
@@ -596,7 +606,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         if not result.ok:
             raise GraphError('graph run failed:\n' + result.describe(), result)
         trace, summary = load_trace(trace_path)
-        return GraphRun(trace, summary, result, g.domain_id)
+        return GraphRun(trace, summary, result, g.domain_id, params['plant']['run_id'])
 
 
 def install_sigterm_handler() -> None:
