@@ -1,18 +1,26 @@
 # Two commands: `make demo` (the main job) and `make test` (the test suite).
-# Both create .venv from the pinned requirements when it is missing.
+# Both create .venv from the pinned requirements when it is missing, and build the message
+# package ros2_ws/src/hdd_interfaces into it (scripts/build_interfaces.py).
 PYTHON ?= python3.11
-VENV := .venv
+VENV ?= .venv
 PY := $(VENV)/bin/python
 PKGS := hdd_common hdd_plant hdd_controller hdd_nn hdd_sim
 STAMP := $(VENV)/.installed
+IFACE := ros2_ws/src/hdd_interfaces
+IFACE_SRC := $(wildcard $(IFACE)/msg/*.msg) $(IFACE)/CMakeLists.txt $(IFACE)/package.xml
 
 .PHONY: demo test lint bench clean venv
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
+# The stamp goes first and is touched last: a venv whose pip install or interface build
+# failed has none.
+$(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py) $(IFACE_SRC) \
+		scripts/build_interfaces.py
+	@rm -f $(STAMP)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) scripts/build_interfaces.py
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
 		$(foreach p,$(PKGS),-e ros2_ws/src/$(p))
 	@touch $(STAMP)
