@@ -13,6 +13,7 @@ Ctrl-C/SIGTERM. Exit status: 0 success, 1 a node failed, 2 usage error, 130 inte
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -32,7 +33,7 @@ from hdd_sim.cli import (
     scenario_from_args,
     write_outputs,
 )
-from hdd_sim.graph import GraphError, install_sigterm_handler, run_scenario
+from hdd_sim.graph import GraphError, install_sigterm_handler, reserve_domain_id, run_scenario
 
 SPIN = SpinStandScenario()
 # With --spinstand the shared scenario flags default to the spin stand's values.
@@ -183,7 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
                    help='wall-clock limit for the start handshake (default 60)')
     g.add_argument('--domain-id', type=int, metavar='ID',
-                   help='ROS_DOMAIN_ID to use (default: reserve a free one)')
+                   help='ROS_DOMAIN_ID to use, reserved like the default one: refused if '
+                        "another of this project's runs on this machine holds it (nodes "
+                        'started by hand reserve nothing; the plant still refuses to share a '
+                        'domain with another plant). Default: reserve a free one')
     g.add_argument('--log-dir', type=Path, metavar='DIR',
                    help="keep the nodes' output, parameter file and trace here")
     g.add_argument('--bag', type=Path, metavar='PATH',
@@ -194,9 +198,6 @@ def main(argv: list[str] | None = None) -> int:
         p.set_defaults(**SPINSTAND_DEFAULTS)
         args = p.parse_args(argv)
         scenario = spinstand_from_args(p, args)
-        if args.bag is not None:
-            p.error('--bag records Section 5 runs only (the recorder has no spin-stand '
-                    'scenario)')
     else:
         given = [f"--{a.replace('_', '-')}" for a in SPINSTAND_ONLY
                  if getattr(args, a) is not None]
@@ -217,6 +218,18 @@ def main(argv: list[str] | None = None) -> int:
     graph_kw = dict(substeps=args.substeps, timeout_s=args.timeout,
                     startup_timeout_s=args.startup_timeout, domain_id=args.domain_id,
                     log_dir=args.log_dir)
+    with contextlib.ExitStack() as stack:
+        if args.domain_id is not None:
+            try:
+                stack.enter_context(reserve_domain_id([args.domain_id]))
+            except GraphError:
+                print(f'run_graph.py: error: --domain-id {args.domain_id} is reserved by '
+                      'another run on this machine', file=sys.stderr)
+                return 1
+        return _run(args, scenario, graph_kw)
+
+
+def _run(args, scenario, graph_kw) -> int:
     try:
         if args.bag is not None:
             from hdd_sim.analysis import run_recorded
@@ -237,10 +250,10 @@ def main(argv: list[str] | None = None) -> int:
         metrics = write_outputs(run.trace, scenario, args, extra={'graph': s})
         print(f'{scenario.amplitude_um:g} um, disturbance {scenario.disturbance}, '
               f'nn {scenario.nn}: ' + format_metrics(metrics))
-    ignored = sum(s['ignored'].values())
-    print(f"graph: {s['samples']} samples in {s['loop_wall_s']:.2f} s, "
-          f"{s['step_us']:.0f} us/sample, {ignored} messages ignored, "
-          f'ROS_DOMAIN_ID={run.domain_id}')
+    odd = {kind: sum(s[kind].values()) for kind in ('ignored', 'foreign', 'malformed')}
+    print(f"graph: run {s['run_id']}, {s['samples']} samples in {s['loop_wall_s']:.2f} s, "
+          f"{s['step_us']:.0f} us/sample, messages ignored {odd['ignored']}, foreign "
+          f"{odd['foreign']}, malformed {odd['malformed']}, ROS_DOMAIN_ID={run.domain_id}")
     if args.bag is not None:
         print(f'bag: {args.bag}')
     return 0

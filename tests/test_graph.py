@@ -315,6 +315,16 @@ def test_run_graph_usage_errors_exit_2(clean_env):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
 
 
+def test_run_graph_domain_id_is_reserved_like_the_default(clean_env, ros_domain):
+    # ros_domain holds the coordinator port of its id: a second run must not share it.
+    r = subprocess.run(script_command('run_graph.py', '--duration', '0.01', '--domain-id',
+                                      str(ros_domain)), env=clean_env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 1
+    assert r.stderr.strip() == (f'run_graph.py: error: --domain-id {ros_domain} is reserved '
+                                'by another run on this machine')
+
+
 def _graph_processes(domain: int) -> list[int]:
     """Pids of live processes on ROS domain ``domain`` (from their environment)."""
     pids = []
