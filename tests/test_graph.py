@@ -6,6 +6,7 @@ asserts on timing.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -139,6 +140,12 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
     step = int(line.split('for step ')[1].split()[0])
     assert 0 < step < sc.n_steps
     assert res.processes[victim].returncode == -signal.SIGKILL
+    assert f'run test-run stopped at step {step} of {sc.n_steps}' in plant.stderr
+    # What the plant had is on disk, marked incomplete, and equals the in-process run so far.
+    tr, summary = load_trace(tmp_path / 't.npz')
+    assert summary['complete'] is False and summary['trace_samples'] == step == tr.y.size
+    ref = simulate(dataclasses.replace(sc, duration_s=step * sc.ts_s))
+    np.testing.assert_array_equal(tr.y, ref.y[:step])
 
 
 # --------------------------------------------------------------------------------------------
@@ -166,7 +173,7 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
 
 
 def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_path):
-    sc = StepScenario(nn='paper-sim', duration_s=0.3)
+    sc = StepScenario(nn='paper-sim', duration_s=1.0)
     graph.start('rogue', peer_command('rogue', '--value', '5.0'))
     _wait_for_log(graph, 'rogue', '', timeout=5)
     _start(graph, sc, tmp_path / 't.npz')

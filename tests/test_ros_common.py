@@ -276,28 +276,52 @@ def test_run_node_exit_codes(ros_domain, capsys, monkeypatch, outcome, code, lin
     assert not rclpy.ok()
 
 
-def test_shutdown_guard_ends_a_hung_teardown_with_the_runs_code(tmp_path):
-    # A teardown that never returns (stand-in for a DDS busy loop) ends with the settled code.
+_HANGS = {
+    # Sleeps in Python's time.sleep release the GIL: the Python timer ends the process with
+    # the run's code.
+    'gil released, node': ('node', 'time.sleep(3600)'),
+    # A PyDLL call keeps the GIL for its whole duration, like C code spinning inside rmw:
+    # only the C-level watchdog can end it.
+    'gil held, node': ('node', 'ctypes.PyDLL(None).sleep(3600)'),
+    'gil held, context fini': ('context', 'ctypes.PyDLL(None).sleep(3600)'),
+}
+
+
+@pytest.mark.parametrize('case', list(_HANGS))
+def test_shutdown_guard_ends_a_hung_teardown(tmp_path, ros_domain, case):
     import subprocess
     import sys
     import textwrap
 
+    where, hang = _HANGS[case]
     script = tmp_path / 'hang.py'
-    script.write_text(textwrap.dedent('''
-        import time
+    script.write_text(textwrap.dedent(f'''
+        import ctypes, time
+        import rclpy
+        from rclpy.node import Node
         from hdd_common import ros
 
-        class Stuck:
-            def destroy_node(self):
-                time.sleep(3600)
-
-        ros.shutdown(Stuck(), 'stuck', 3, grace_s=0.5)
+        rclpy.init()
+        node = Node('stuck', start_parameter_services=False)
+        if {where!r} == 'node':
+            node.destroy_node = lambda: {hang}
+        else:
+            ctx = node.context
+            ctx.destroy = lambda: {hang}
+        ros.shutdown(node, 'stuck', 3, grace_s=0.5)
     '''))
+    t0 = time.monotonic()
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                        timeout=120)
-    assert r.returncode == 3
-    last = r.stderr.strip().splitlines()[-1]
-    assert last == 'stuck: shutdown hung for 0.5 s; exiting with code 3'
+    assert time.monotonic() - t0 < 60  # not the hour of the hang
+    if case.startswith('gil released'):
+        assert r.returncode == 3
+        last = r.stderr.strip().splitlines()[-1]
+        assert last == 'stuck: shutdown hung for 0.5 s; exiting with code 3'
+    else:
+        assert r.returncode == 1, r.stderr
+        assert 'Timeout (0:00:05.500000)!' in r.stderr
+        assert 'shutdown' in r.stderr  # the stack of the hung teardown
 
 
 def test_shutdown_guard_is_silent_on_a_normal_teardown():

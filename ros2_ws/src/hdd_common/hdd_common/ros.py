@@ -20,6 +20,7 @@ What lives here, and why (the protocol itself: ``docs/topics.md``):
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import importlib
 import math
 import os
@@ -60,25 +61,31 @@ ROS_STANDARD_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_ser
 # QoS and message types
 # --------------------------------------------------------------------------------------------
 
-def lockstep_qos() -> QoSProfile:
+def lockstep_qos(reader: bool = False) -> QoSProfile:
     """Reliable, keep-last :data:`~hdd_common.topics.LOCKSTEP_QOS_DEPTH`, volatile.
 
     Used for every per-sample topic (and ``/clock``): reliable so no sample is lost, keep-last
-    so a slow reader never blocks the publisher.
+    so a slow reader never blocks the publisher. A reader (``reader=True``) keeps
+    :data:`~hdd_common.topics.LOCKSTEP_READER_DEPTH`: its history is shared by every writer of
+    the topic, pinned or not.
+    """
+    depth = topics.LOCKSTEP_READER_DEPTH if reader else topics.LOCKSTEP_QOS_DEPTH
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=depth, durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos(reader: bool = False) -> QoSProfile:
+    """Reliable, keep-last 1, transient local: a node that subscribes late still gets it.
+
+    A reader keeps 10: several graphs' announcements may share the topic.
     """
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=topics.LOCKSTEP_QOS_DEPTH, durability=DurabilityPolicy.VOLATILE)
+                      depth=10 if reader else 1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def latched_qos() -> QoSProfile:
-    """Reliable, keep-last 1, transient local: a node that subscribes late still gets it."""
-    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def qos_for(topic: topics.Topic) -> QoSProfile:
-    """The QoS profile of one topic of the graph (publishers and subscribers alike)."""
-    return latched_qos() if topic in topics.LATCHED_TOPICS else lockstep_qos()
+def qos_for(topic: topics.Topic, reader: bool = False) -> QoSProfile:
+    """The QoS profile of one topic of the graph (of its subscriptions with ``reader``)."""
+    return latched_qos(reader) if topic in topics.LATCHED_TOPICS else lockstep_qos(reader)
 
 
 def message_type(topic: topics.Topic) -> type:
@@ -705,15 +712,25 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
 SHUTDOWN_GRACE_S = 10.0
 
 
+GIL_HELD_GRACE_S = 5.0
+"""Extra seconds before the C-level watchdog ends a teardown that holds the GIL."""
+
+
 def shutdown(node: Node | None, node_name: str, code: int,
              grace_s: float = SHUTDOWN_GRACE_S) -> None:
-    """``destroy_node()`` and ``rclpy.try_shutdown()``, guarded against a hung teardown.
+    """Tear down the node, ``rclpy.try_shutdown()`` and the rcl context, guarded.
 
     The run's outcome is settled before this is called. A rare busy loop inside the DDS
     participant teardown (seen twice in about 70 graph runs here; cf. rmw_fastrtps issue 666)
-    must not turn a finished node into a hung process that its orchestrator has to kill: if the
-    teardown takes longer than ``grace_s``, a watchdog says so on stderr and ends the process
-    with ``code``.
+    must not turn a finished node into a hung process that its orchestrator has to kill. Two
+    watchdogs cover the whole teardown, the context's finalisation (``rmw_context_fini``)
+    included, which is done here explicitly rather than at interpreter exit:
+
+    * after ``grace_s`` a Python timer says so on stderr and ends the process with ``code``;
+      it needs the GIL, which a hang in C code usually releases;
+    * after ``grace_s + GIL_HELD_GRACE_S`` faulthandler's C thread, which needs no GIL, dumps
+      every thread's stack to stderr and ends the process with exit code 1: the case of C code
+      spinning with the GIL held, where no Python code can run any more.
     """
     def expire() -> None:
         _say(node_name, f'shutdown hung for {grace_s:g} s; exiting with code {code}')
@@ -723,11 +740,23 @@ def shutdown(node: Node | None, node_name: str, code: int,
     guard = threading.Timer(grace_s, expire)
     guard.daemon = True
     guard.start()
+    for stream in (sys.stderr, sys.__stderr__):  # the first with a file descriptor
+        try:
+            faulthandler.dump_traceback_later(grace_s + GIL_HELD_GRACE_S, exit=True,
+                                              file=stream)
+            break
+        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
+            continue
     try:
+        default = rclpy.get_default_context()
+        context = getattr(node, 'context', None) or default
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        # Without an argument rclpy also replaces its default context by a fresh one.
+        rclpy.try_shutdown(context=None if context is default else context)
+        context.destroy()
     finally:
+        faulthandler.cancel_dump_traceback_later()
         guard.cancel()
 
 
@@ -739,10 +768,6 @@ def wall_deadline(timeout_s: float) -> float:
 def domain_id() -> str:
     """This process's ``ROS_DOMAIN_ID`` (for messages naming a collision)."""
     return os.environ.get('ROS_DOMAIN_ID', '0') or '0'
-
-
-def _gid_hex(gid: bytes) -> str:
-    return gid.hex()
 
 
 # --------------------------------------------------------------------------------------------
@@ -1080,8 +1105,8 @@ def create_publisher(node: Node, topic: topics.Topic):
 
 def create_subscription(node: Node, topic: topics.Topic):
     """A raw subscription of ``topic`` (never called back: nothing spins these nodes)."""
-    return node.create_subscription(message_type(topic), topic.name, _ignore, qos_for(topic),
-                                    raw=True)
+    return node.create_subscription(message_type(topic), topic.name, _ignore,
+                                    qos_for(topic, reader=True), raw=True)
 
 
 def _ignore(_msg: Any) -> None:

@@ -77,3 +77,9 @@ ALL_TOPICS = (*PER_SAMPLE_TOPICS, RUN_END, RECORDER_ACK, *DESCRIPTION_TOPICS)
 # never has more than one unanswered sample, so nothing is ever dropped, and keep-last never
 # blocks a publisher the way keep-all can.
 LOCKSTEP_QOS_DEPTH = 100
+
+# Readers keep ten times more: a keep-last history is one per topic, shared by every writer,
+# so a burst from a stray writer (a rogue, another graph) could otherwise push the pinned
+# peer's sample out of the history before it is taken (seen: a loop stalled on a sample
+# evicted by 100 messages of a rogue arriving within one sample period).
+LOCKSTEP_READER_DEPTH = 1000

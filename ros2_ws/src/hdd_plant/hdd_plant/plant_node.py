@@ -35,13 +35,9 @@ Run it::
 
 from __future__ import annotations
 
-import csv
-import json
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 from hdd_common import topics, wire
 from hdd_common.describe import new_run_id, plant_description
@@ -62,6 +58,7 @@ from hdd_common.ros import (
 )
 from hdd_common.scenario import DISTURBANCES, StepScenario
 from hdd_common.stamps import step_to_ns
+from hdd_common.trace import TraceWriter
 from hdd_plant.model import PlantParams, VcmPlant
 from hdd_plant.spinstand import (
     DEMAND_KINDS,
@@ -72,7 +69,6 @@ from hdd_plant.spinstand import (
 )
 
 NODE_NAME = 'plant'
-TRACE_COLUMNS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')
 
 PLANT_MODELS = ('peng', 'spinstand')
 
@@ -238,35 +234,55 @@ class PlantNode(LockstepNode):
     # -- run ----------------------------------------------------------------------------------
 
     def run(self) -> int:
-        """Handshake, the lockstep loop, the run end; returns the exit code."""
+        """Handshake, the lockstep loop, the run end; returns the exit code.
+
+        The trace (with ``trace_path``) is streamed while the loop runs; a run that fails or
+        is interrupted still closes it, marked incomplete, and the error names the step.
+        """
         log = self.get_logger()
-        sc = self.scenario
         log.info(f"run {self.run_id}: {self._describe()}, NN {'on' if self.use_nn else 'off'}; "
                  f"waiting for {', '.join(self.waiter.names)}")
         self.master.handshake(self.v['startup_timeout_s'], self._unmatched)
+        self.k = 0
+        self.trace = (TraceWriter(self.trace_path, None if self.collect_nn else 0)
+                      if self.trace_path is not None else None)
         t0 = time.perf_counter()
-        rec = self._loop()
-        loop_s = time.perf_counter() - t0
-        self._finish(rec)
-        n = sc.n_steps
-        summary = {
+        try:
+            self._loop()
+            loop_s = time.perf_counter() - t0
+            self._finish()
+        except BaseException:
+            self._close_trace(self._summary(time.perf_counter() - t0), complete=False)
+            log.error(f'run {self.run_id} stopped at step {self.k} of {self.scenario.n_steps}')
+            raise
+        summary = self._summary(loop_s)
+        odd = '; '.join(f'{kind} ' + ', '.join(f'{k} {v}' for k, v in per.items())
+                        for kind, per in self.waiter.counts().items())
+        log.info(f"run complete: {summary['samples']} samples, {summary['step_us']:.1f} "
+                 f'us/sample (wall); messages {odd}')
+        self._close_trace(summary, complete=True)
+        return EXIT_OK
+
+    def _summary(self, loop_s: float) -> dict:
+        return {
             'run_id': self.run_id,
             'plant_model': self.model,
-            'samples': n,
+            'samples': self.k,
             'loop_wall_s': loop_s,
-            'step_us': loop_s / n * 1e6,
+            'step_us': loop_s / max(self.k, 1) * 1e6,
             'handshake_wall_s': self.master.handshake_s,
             **self.waiter.counts(),
             'late_hellos': self.waiter.late_hellos,
             'other_runs': sorted(self.master.other_runs),
         }
-        odd = '; '.join(f'{kind} ' + ', '.join(f'{k} {v}' for k, v in per.items())
-                        for kind, per in self.waiter.counts().items())
-        log.info(f'run complete: {n} samples, {summary["step_us"]:.1f} us/sample (wall); '
-                 f'messages {odd}')
-        if self.trace_path is not None:
-            self._write_trace(rec, summary)
-        return EXIT_OK
+
+    def _close_trace(self, summary: dict, complete: bool) -> None:
+        if self.trace is not None and not self.trace.closed:
+            self._flush_rows()
+            self.trace.close(summary, complete=complete)
+            state = ('written' if complete
+                     else f'written, incomplete ({self.trace.samples} samples)')
+            self.get_logger().info(f'trace {state} to {self.trace_path}')
 
     def _describe(self) -> str:
         """One line on the run: model, samples, demand, disturbances."""
@@ -293,8 +309,8 @@ class PlantNode(LockstepNode):
         return [pub.topic_name for pub in (self.pub_clock, self.pub_truth)
                 if pub.get_subscription_count() < 1]
 
-    def _loop(self) -> dict[str, list]:
-        """Steps 0 .. n-1; returns the per-sample record."""
+    def _loop(self) -> None:
+        """Steps 0 .. n-1 (``self.k`` is the step in progress)."""
         plant, sc, ts = self.plant, self.scenario, self.ts_s
         waiter, timeout = self.waiter, self.v['timeout_s']
         i_ul, i_unl, i_ack = self.i_ul, self.i_unl, self.i_ack
@@ -303,24 +319,27 @@ class PlantNode(LockstepNode):
                                              wire.CLOCK.encode)
         check = self.master.check_mid_run
         demand = sc.demand_um
-        rec = {c: [] for c in ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'pivot', 'velocity')}
-        ys, ds, uls, unls, fts = (rec[c] for c in ('y', 'd', 'u_linear', 'u_nn', 'f_true'))
-        pivs, vels = rec['pivot'], rec['velocity']
-        self._nn_state: dict[int, tuple[float, ...]] = {}
+        trace = self.trace
+        # Rows waiting for their nn_state (with record_weights), by step; flushed in order.
+        self._rows: dict[int, tuple] = {}
+        self._states: dict[int, tuple] = {}
+        self._next_row = 0
         on_state = self._on_nn_state if self.i_state is not None else None
+        collect = self.collect_nn
         plant.reset()
         prev = None
+        truth = None
         for k in range(sc.n_steps):
+            self.k = k
             stamp = stamp_of(k, ts)
             y = plant.y_um
             d = demand(k)
             pub_meas.publish(pack_meas(stamp[0], stamp[1], y, d))
             pub_clock.publish(pack_clock(*stamp))
             if prev is not None:  # truth(k-1): after the step that produced it
-                pub_truth.publish(pack_truth(prev[0], prev[1], pivs[-1], vels[-1], fts[-1]))
+                pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
             check(k)
-            pivs.append(plant.pivot_um)
-            vels.append(plant.pivot_velocity_um_s)
+            pivot, velocity = plant.pivot_um, plant.pivot_velocity_um_s
             expected = {i_ul: stamp}
             if i_unl is not None:
                 expected[i_unl] = stamp
@@ -330,75 +349,65 @@ class PlantNode(LockstepNode):
             u_l = got[i_ul].u_v
             u_nl = got[i_unl].u_v if i_unl is not None else 0.0
             plant.step(u_l + u_nl)
-            ys.append(y)
-            ds.append(d)
-            uls.append(u_l)
-            unls.append(u_nl)
-            fts.append(plant.f_true_v)
+            f_true = plant.f_true_v
+            truth = (pivot, velocity, f_true)
+            if trace is not None:
+                t = step_to_ns(k, ts) * 1e-9
+                if collect:
+                    self._rows[k] = (k, t, y, d, u_l, u_nl, f_true, pivot, velocity)
+                    self._flush_rows()
+                else:
+                    # u_NL(k) = -f_hat(k) by (5) (the core returns exactly that pair): the
+                    # estimate needs no message of its own, and negation is exact.
+                    trace.append(k, t, y, d, u_l, u_nl, f_true, -u_nl if self.use_nn else 0.0,
+                                 pivot, velocity)
             prev = stamp
+        self.k = sc.n_steps
         if prev is not None:
-            pub_truth.publish(pack_truth(prev[0], prev[1], pivs[-1], vels[-1], fts[-1]))
-        return rec
+            pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
+
+    def _flush_rows(self) -> None:
+        """Write the rows whose nn_state has arrived, in step order."""
+        rows, states = getattr(self, '_rows', {}), getattr(self, '_states', {})
+        while self._next_row in rows and self._next_row in states:
+            k = self._next_row
+            step, t, y, d, u_l, u_nl, f_true, pivot, velocity = rows.pop(k)
+            f_hat, *w = states.pop(k)
+            self.trace.append(step, t, y, d, u_l, u_nl, f_true, f_hat, pivot, velocity, w)
+            self._next_row += 1
 
     def _on_nn_state(self, i: int, f) -> None:
         k = step_of(f.sec, f.nanosec, self.ts_s)
-        first = next(iter(self._nn_state.values()), None)
-        if (0 <= k < self.scenario.n_steps and k not in self._nn_state
-                and (first is None or len(first) == 1 + len(f.weights_v))):
-            self._nn_state[k] = (f.f_hat_v, *f.weights_v)
+        n_w = self.trace.n_weights if self.trace is not None else None
+        if (self._next_row <= k < self.scenario.n_steps and k not in self._states
+                and (n_w is None or n_w == len(f.weights_v))):
+            if n_w is None:
+                self.trace.n_weights = len(f.weights_v)
+            self._states[k] = (f.f_hat_v, *f.weights_v)
         else:
             self.waiter.ignored[self.waiter.names[i]] += 1
 
-    def _finish(self, rec: dict[str, list]) -> None:
+    def _finish(self) -> None:
         """Last ack / last NN state, then announce the run end and see it delivered."""
         n = self.scenario.n_steps
         last = stamp_of(n - 1, self.ts_s)
         expected = {}
         if self.i_ack is not None:
             expected[self.i_ack] = last
-        if self.i_state is not None and (n - 1) not in self._nn_state:
+        if self.i_state is not None and (n - 1) not in self._states and self._next_row < n:
             expected[self.i_state] = last
         if expected:
             got = self.waiter.wait_stamped(expected, self.v['timeout_s'], n - 1,
                                            self._on_nn_state)
             if self.i_state in got:
                 self._on_nn_state(self.i_state, got[self.i_state])
-        if self.i_state is not None and len(self._nn_state) != n:
-            missing = sorted(set(range(n)) - set(self._nn_state))
-            raise NodeError(f'{topics.NN_STATE.name}: no message for {len(missing)} '
-                              f'sample(s), first {missing[0]}')
+        if self.i_state is not None:
+            self._flush_rows()
+            if self._next_row != n:
+                missing = sorted(set(range(self._next_row, n)) - set(self._states))
+                raise NodeError(f'{topics.NN_STATE.name}: no message for {len(missing)} '
+                                f'sample(s), first {missing[0]}')
         self.master.announce_end(n, last, self.v['timeout_s'])
-
-    def _write_trace(self, rec: dict[str, list], summary: dict) -> None:
-        n = self.scenario.n_steps
-        cols = {
-            'step': np.arange(n, dtype=np.int64),
-            't': np.array([step_to_ns(k, self.ts_s) * 1e-9 for k in range(n)]),
-            'y': np.array(rec['y']), 'd': np.array(rec['d']),
-            'u_linear': np.array(rec['u_linear']), 'u_nn': np.array(rec['u_nn']),
-            'f_true': np.array(rec['f_true']),
-        }
-        if self._nn_state:
-            state = np.array([self._nn_state[k] for k in range(n)])
-            cols['f_hat'] = state[:, 0].copy()
-            weights = state[:, 1:].copy()
-        else:
-            # u_NL(k) = -f_hat(k) by (5) (the core returns exactly that pair): the estimate
-            # needs no message of its own, and negation is exact.
-            cols['f_hat'] = -cols['u_nn'] if self.use_nn else np.zeros(n)
-            weights = np.zeros((n, 0))
-        path = self.trace_path
-        if path.suffix == '.npz':
-            np.savez(path, **cols, weights=weights, pivot=np.array(rec['pivot']),
-                     pivot_velocity=np.array(rec['velocity']),
-                     summary=np.array(json.dumps(summary)))
-        else:
-            with open(path, 'w', newline='') as fh:
-                w = csv.writer(fh)
-                w.writerow(TRACE_COLUMNS)
-                for i in range(n):
-                    w.writerow([i] + [repr(float(cols[c][i])) for c in TRACE_COLUMNS[1:]])
-        self.get_logger().info(f'trace written to {path}')
 
 
 def _ignore(_msg) -> None:

@@ -22,7 +22,6 @@ from the values it sent and received).
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import random
@@ -37,12 +36,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from hdd_common.describe import new_run_id
 from hdd_common.scenario import StepScenario
+from hdd_common.trace import Trace, load_trace_npz
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim.loop import TRACE_COLUMNS, Trace
 from hdd_sim.spinstand.configs import FILES as TABLE2_FILES
 
 # Same port scheme as ``domain_coordinator``: holding PORT_BASE + id reserves the id.
@@ -531,11 +528,7 @@ def peer_timeout(plant_timeout_s: float) -> float:
 
 def load_trace(path: str | Path) -> tuple[Trace, dict]:
     """The :class:`Trace` and summary the plant node wrote to an ``.npz`` trace file."""
-    with np.load(path) as z:
-        tr = Trace(*(z[c] for c in TRACE_COLUMNS), weights=z['weights'], pivot=z['pivot'],
-                   pivot_velocity=z['pivot_velocity'])
-        summary = json.loads(str(z['summary']))
-    return tr, summary
+    return load_trace_npz(path)
 
 
 def run_scenario(scenario: Scenario, *, substeps: int | None = None,

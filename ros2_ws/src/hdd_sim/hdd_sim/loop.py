@@ -10,54 +10,20 @@ core objects in the very same order (see ``docs/design.md``):
 
 from __future__ import annotations
 
-import csv
-from dataclasses import dataclass, field
-from pathlib import Path
-
 import numpy as np
 
 from hdd_common.metrics import step_metrics
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
+from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace format
+    TRACE_COLUMNS,
+    Trace,
+    read_trace_csv,
+    write_trace_csv,
+)
 from hdd_controller.linear import PidController, PidParams
 from hdd_nn.rbf import RbfCompensator, RbfConfig, named_config
 from hdd_plant.model import PlantParams, VcmPlant
-
-TRACE_COLUMNS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')
-
-
-@dataclass
-class Trace:
-    """Per-sample record of one run; every array has shape (n,) except ``weights`` (n, l).
-
-    Units: ``t`` s, ``y``/``d`` um, ``u_linear``/``u_nn``/``f_true``/``f_hat`` V. ``f_hat`` and
-    ``u_nn`` are 0 when the add-on is off. ``f_true`` is the plant's true f_V averaged over
-    [t_k, t_k+1); ``weights[k]`` is w(k), the weight vector that produced u_NL(k).
-    """
-
-    step: np.ndarray
-    t: np.ndarray
-    y: np.ndarray
-    d: np.ndarray
-    u_linear: np.ndarray
-    u_nn: np.ndarray
-    f_true: np.ndarray
-    f_hat: np.ndarray
-    weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pivot: np.ndarray | None = None
-    pivot_velocity: np.ndarray | None = None
-
-    @classmethod
-    def empty(cls, n: int, n_nodes: int = 0) -> Trace:
-        """Zero-filled trace of ``n`` samples with ``n_nodes`` weights per sample."""
-        z = [np.zeros(n) for _ in TRACE_COLUMNS]
-        z[0] = np.arange(n, dtype=np.int64)
-        return cls(*z, weights=np.zeros((n, n_nodes)), pivot=np.zeros(n),
-                   pivot_velocity=np.zeros(n))
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """The CSV columns of :data:`TRACE_COLUMNS` by name."""
-        return {c: getattr(self, c) for c in TRACE_COLUMNS}
 
 
 def make_nn_config(name: str, ts_s: float) -> RbfConfig | None:
@@ -135,23 +101,3 @@ def trace_metrics(trace: Trace, scenario: StepScenario) -> dict[str, float | int
                         scenario.step_index * scenario.ts_s)
 
 
-def write_trace_csv(trace: Trace, path: str | Path) -> None:
-    """Write the trace as CSV, one row per sample, columns :data:`TRACE_COLUMNS`.
-
-    Floats are written with ``repr`` so a reader recovers every bit.
-    """
-    cols = trace.columns()
-    with open(path, 'w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(TRACE_COLUMNS)
-        for i in range(trace.step.size):
-            w.writerow([int(cols['step'][i])] + [repr(float(cols[c][i]))
-                                                 for c in TRACE_COLUMNS[1:]])
-
-
-def read_trace_csv(path: str | Path) -> Trace:
-    """Read a trace written by :func:`write_trace_csv` (weights and pivot state not stored)."""
-    data = np.genfromtxt(path, delimiter=',', names=True, dtype=None, encoding='utf-8')
-    tr = Trace(*(np.asarray(data[c], dtype=np.int64 if c == 'step' else float)
-                 for c in TRACE_COLUMNS))
-    return tr
