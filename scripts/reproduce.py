@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_sim.cli import OneLineParser
+from hdd_sim.cli import OneLineParser, check_output_dir
 
 
 def _outside_band(out: Path) -> list[str]:
@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--inprocess', action='store_true',
                    help='run the study in this process instead of through the ROS graph')
     args = p.parse_args(argv)
+    check_output_dir(p, '--out', args.out)
     if args.bags is not None and args.bags.exists():
         p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')
     t0 = time.perf_counter()

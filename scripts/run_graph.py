@@ -29,6 +29,7 @@ from hdd_sim.bag import BagPathError, check_new_bag_path
 from hdd_sim.cli import (
     OneLineParser,
     add_scenario_arguments,
+    check_outputs,
     format_metrics,
     scenario_from_args,
     write_outputs,
@@ -77,10 +78,7 @@ def add_spinstand_arguments(p: argparse.ArgumentParser) -> None:
 def spinstand_from_args(p: argparse.ArgumentParser,
                         args: argparse.Namespace) -> SpinStandScenario:
     """Build the spin-stand scenario, turning a validation error into a one-line usage error."""
-    for flag in ('json', 'trace', 'plot'):
-        path = getattr(args, flag)
-        if path is not None and not path.parent.exists():
-            p.error(f'--{flag}: directory {str(path.parent)!r} does not exist')
+    check_outputs(p, args)
     kw = {f: getattr(args, a) for a, f in (('demand', 'demand'), ('frequency', 'frequency_hz'),
                                            ('seed', 'seed'), ('pivot_scaling', 'pivot_scaling'),
                                            ('rro', 'rro'), ('windage', 'windage'),

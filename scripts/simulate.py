@@ -1,5 +1,9 @@
 #!/usr/bin/env python3
-"""Run one Section 5 scenario in one process (plant, PID, optional RBF add-on)."""
+"""Run one Section 5 scenario in one process (plant, PID, optional RBF add-on).
+
+--json, --trace and --plot are derived outputs: an existing file of their kind is
+overwritten. The run is held in memory, so it is limited to 20,000,000 samples.
+"""
 
 from __future__ import annotations
 
@@ -15,12 +19,18 @@ from hdd_sim.cli import (
 )
 from hdd_sim.loop import simulate
 
+MAX_INPROCESS_SAMPLES = 20_000_000  # about 2 GB of trace arrays
+
 
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog='simulate.py', description=__doc__)
     add_scenario_arguments(p)
     args = p.parse_args(argv)
     scenario = scenario_from_args(p, args)
+    if scenario.n_steps > MAX_INPROCESS_SAMPLES:
+        p.error(f'--duration {args.duration!r} gives {scenario.n_steps:,} samples; an '
+                f'in-process run holds every sample in memory and is limited to '
+                f'{MAX_INPROCESS_SAMPLES:,} (run_graph.py streams its trace)')
     try:
         trace = simulate(scenario, substeps=args.substeps)
     except NonFiniteError as exc:

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from hdd_plant.spinstand import PIVOT_SCALINGS
-from hdd_sim.cli import OneLineParser
+from hdd_sim.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_sim.spinstand.loops import LOOPS
 from hdd_sim.spinstand.report import json_summary, write_figures, write_report
 from hdd_sim.spinstand.study import Progress, StudyConfig, run_study
@@ -110,6 +110,8 @@ def build_parser() -> OneLineParser:
 def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
+    check_output_dir(p, '--out', args.out)
+    check_output_path(p, '--json', args.json)
     loops = tuple(x for x in args.loops.split(',') if x)
     bad = [x for x in loops if x not in LOOPS]
     if bad or not loops:

@@ -47,7 +47,12 @@ BAD = [
     ('plant', {'timeout_s': float('nan')}, 'timeout_s=nan'),
     ('plant', {'trace_path': '/tmp/trace.txt'}, "trace_path='/tmp/trace.txt'"),
     ('plant', {'use_nn': 'yes please'}, "use_nn='yes please'"),
+    ('plant', {'ts_s': 1e-10}, 'ts_s=1e-10: ts_s must lie in [1e-06, inf) s'),
+    ('plant', {'duration_s': 1e12}, 'duration_s=1000000000000.0: duration_s=1000000000000.0 '
+                                    'gives 1e+16 samples; a run is limited to 100,000,000'),
+    ('plant', {'plant_model': 'spinstand', 'ts_s': 1e-10}, 'ts_s=1e-10'),
     ('controller', {'ts_s': 0.0}, 'ts_s=0.0'),
+    ('controller', {'ts_s': 1e-10}, 'ts_s=1e-10'),
     ('controller', {'kp_v_per_um': float('inf')}, 'kp_v_per_um=inf'),
     ('controller', {'ki_v_per_um_s': float('nan')}, 'ki_v_per_um_s=nan'),
     ('controller', {'kind': 'lqr'}, "kind='lqr'"),
@@ -77,6 +82,30 @@ def test_invalid_parameter_exits_2_with_one_line(ros_domain, name, params, needl
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith(f'{name}: invalid parameter ')
     assert needle in lines[0]
+
+
+BAD_FILES = [
+    # (file text or None for a missing file, the end of the one line)
+    ('plnt:\n  ros__parameters:\n    duration_s: 0.01\n',
+     "section 'plnt' reaches no node (nodes: plant, controller, nn, recorder, /**)"),
+    ('controller:\n  ros__parameters:\n    kind: pid\n', "no section for node 'plant'"),
+    ('plant:\n  duration_s: 0.01\n', "section 'plant' has no ros__parameters"),
+    ('plant: [1, 2\n', 'not valid YAML'),
+    ('', 'must map node names to {ros__parameters: ...}'),
+    (None, 'No such file or directory'),
+]
+
+
+@pytest.mark.parametrize('text, needle', BAD_FILES)
+def test_bad_parameter_file_exits_2_with_one_line(ros_domain, tmp_path, text, needle):
+    path = tmp_path / 'p.yaml'
+    if text is not None:
+        path.write_text(text)
+    r = subprocess.run(node_command('hdd_plant', 'plant_node', params_files=[path]),
+                       env=ros_environment(ros_domain), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f'plant: invalid parameter file {str(path)!r}: {needle}'
 
 
 def test_invalid_parameter_creates_no_topic(ros_domain, rclpy_context):

@@ -611,6 +611,60 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
     return values
 
 
+def params_files(args: Sequence[str]) -> list[str]:
+    """The ``--params-file`` paths among the ``--ros-args`` of ``args``."""
+    out, in_ros = [], False
+    it = iter(args)
+    for a in it:
+        if a == '--ros-args':
+            in_ros = True
+        elif a == '--':
+            in_ros = False
+        elif in_ros and a == '--params-file':
+            out.append(next(it, ''))
+    return out
+
+
+def check_params_files(node_name: str, args: Sequence[str]) -> None:
+    """Refuse parameter files whose sections reach no node, or none of which reaches this one.
+
+    rclpy silently ignores a section named after no node (``plnt:``), and the node would run
+    on its defaults.
+
+    Raises
+    ------
+    ParameterError
+        ``parameter file 'F': ...`` naming the file and the section.
+    """
+    import yaml
+    files = params_files(args)
+    if not files:
+        return
+    mine = False
+    for path in files:
+        try:
+            with open(path) as fh:
+                data = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError) as exc:
+            raise ParameterError(f'parameter file {path!r}: '
+                                 f'{getattr(exc, "strerror", None) or "not valid YAML"}') from None
+        if not isinstance(data, dict) or not data:
+            raise ParameterError(f'parameter file {path!r}: must map node names to '
+                                 '{ros__parameters: ...}')
+        for key, body in data.items():
+            name = str(key).rstrip('/').rsplit('/', 1)[-1]
+            if str(key).strip('/') not in ('**', '*') and name not in topics.NODE_NAMES:
+                raise ParameterError(f'parameter file {path!r}: section {key!r} reaches no '
+                                     f"node (nodes: {', '.join(topics.NODE_NAMES)}, /**)")
+            if not isinstance(body, dict) or 'ros__parameters' not in body:
+                raise ParameterError(f'parameter file {path!r}: section {key!r} has no '
+                                     'ros__parameters')
+            mine = mine or name in (node_name, '**', '*')
+    if not mine:
+        raise ParameterError(f"parameter file {files[-1]!r}: no section for node "
+                             f'{node_name!r}')
+
+
 def require(ok: bool, name: str, value: Any, condition: str) -> None:
     """Raise :class:`ParameterError` naming ``name`` and ``value`` unless ``ok``."""
     if not ok:
@@ -684,6 +738,11 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
     :class:`LockstepTimeoutError`), 2 on an invalid parameter (one line ``<node>: invalid
     parameter ...`` before any topic is created), 130 on SIGINT/SIGTERM.
     """
+    try:  # before rcl parses them (its own error is a log line plus a traceback)
+        check_params_files(node_name, sys.argv if args is None else args)
+    except ParameterError as exc:
+        _say(node_name, f'invalid {exc}')
+        return EXIT_INVALID_PARAMETER
     try:
         rclpy.init(args=args)
     except Exception as exc:  # an unreadable parameter file or malformed --ros-args

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hdd_common.stamps import check_n_samples, check_ts_s
+
 DISTURBANCES = ('none', 'bias', 'friction', 'full')
 NN_MODES = ('off', 'paper-sim')
 
@@ -45,11 +47,11 @@ class StepScenario:
                 f'disturbance must be one of {", ".join(DISTURBANCES)}, got {self.disturbance!r}')
         if not isinstance(self.nn, str) or not self.nn:
             raise ValueError(f'nn must be a configuration name, got {self.nn!r}')
-        if not math.isfinite(self.ts_s) or self.ts_s <= 0.0:
-            raise ValueError(f'ts_s must be positive and finite, got {self.ts_s!r}')
+        check_ts_s(self.ts_s)
         if not math.isfinite(self.duration_s) or self.duration_s < self.ts_s:
             raise ValueError(
                 f'duration_s must be finite and at least one sample, got {self.duration_s!r}')
+        check_n_samples(self.duration_s, self.ts_s)
         if not math.isfinite(self.step_time_s) or not 0.0 <= self.step_time_s < self.duration_s:
             raise ValueError(
                 f'step_time_s must lie in [0, duration_s), got {self.step_time_s!r}')

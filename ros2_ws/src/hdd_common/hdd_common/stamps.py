@@ -40,3 +40,37 @@ def step_to_sec_nanosec(k: int, ts_s: float) -> tuple[int, int]:
 def sec_nanosec_to_step(sec: int, nanosec: int, ts_s: float) -> int:
     """Sample index of a ``builtin_interfaces/Time`` ``(sec, nanosec)``."""
     return ns_to_step(sec * NS_PER_S + nanosec, ts_s)
+
+
+MIN_TS_S = 1e-6
+"""Shortest sample period, s: 1000 ns per sample keeps every stamp distinct and k exact."""
+
+MAX_SAMPLES = 100_000_000
+"""Most samples one run may ask for (about 9 h of graph at 3000 samples/s)."""
+
+
+def check_ts_s(ts_s: float) -> float:
+    """``ts_s`` as a float if it is a valid sample period, else ValueError naming it.
+
+    Raises
+    ------
+    ValueError
+        Not a finite number of at least :data:`MIN_TS_S` (shorter periods make stamps of
+        consecutive samples collide once rounded to nanoseconds).
+    """
+    if isinstance(ts_s, bool) or not isinstance(ts_s, (int, float)) or not ts_s == ts_s:
+        raise ValueError(f'ts_s must be a finite number of seconds, got {ts_s!r}')
+    if not MIN_TS_S <= ts_s < float('inf'):
+        raise ValueError(f'ts_s must lie in [{MIN_TS_S:g}, inf) s (shorter periods make '
+                         f'the stamps of consecutive samples collide), got {ts_s!r}')
+    return float(ts_s)
+
+
+def check_n_samples(duration_s: float, ts_s: float) -> int:
+    """Number of samples of ``duration_s`` if at most :data:`MAX_SAMPLES`, else ValueError."""
+    n = round(duration_s / ts_s)
+    if n > MAX_SAMPLES:
+        raise ValueError(f'duration_s={duration_s!r} gives {n:.3g} samples; a run is limited '
+                         f'to {MAX_SAMPLES:,} samples ({MAX_SAMPLES * ts_s:g} s at ts_s '
+                         f'{ts_s:g})')
+    return n

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 NAMESPACE = '/hdd'
 
+NODE_NAMES = ('plant', 'controller', 'nn', 'recorder')
+"""The nodes of the graph; a parameter file section must name one of them (or ``/**``)."""
+
 
 @dataclass(frozen=True)
 class Topic:

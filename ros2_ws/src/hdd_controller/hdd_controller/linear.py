@@ -22,6 +22,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy import signal
 
+from hdd_common.stamps import check_ts_s
+
 __all__ = [
     'SECTION6_DEN_FACTORS',
     'SECTION6_GAIN',
@@ -36,10 +38,7 @@ __all__ = [
 
 
 def _check_ts(ts_s: float) -> float:
-    ts_s = float(ts_s)
-    if not math.isfinite(ts_s) or ts_s <= 0.0:
-        raise ValueError(f'ts_s must be positive and finite, got {ts_s!r}')
-    return ts_s
+    return check_ts_s(float(ts_s) if isinstance(ts_s, np.floating) else ts_s)
 
 
 def _unit_circle(f_hz, ts_s: float) -> np.ndarray:
@@ -93,8 +92,7 @@ class PidParams:
             if not math.isfinite(value):
                 raise ValueError(f'{f.name} must be finite, got {value!r}')
             object.__setattr__(self, f.name, float(value))
-        if self.ts_s <= 0.0:
-            raise ValueError(f'ts_s must be positive, got {self.ts_s!r}')
+        _check_ts(self.ts_s)
         if self.n_filter <= 0.0:
             raise ValueError(f'n_filter must be positive, got {self.n_filter!r}')
 

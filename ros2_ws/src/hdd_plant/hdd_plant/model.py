@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdd_common.scenario import DISTURBANCES
+from hdd_common.stamps import check_ts_s
 from hdd_plant.flex import FlexDiscretisation
 
 #: Pivot gain of (9), um/s^2 per V.
@@ -204,9 +205,7 @@ class PlantParams:
     disturbance: str = 'full'
 
     def __post_init__(self) -> None:
-        if (isinstance(self.ts_s, bool) or not isinstance(self.ts_s, (int, float))
-                or not math.isfinite(self.ts_s) or self.ts_s <= 0.0):
-            raise ValueError(f'ts_s must be positive and finite, got {self.ts_s!r}')
+        check_ts_s(self.ts_s)
         if (isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
                 or self.substeps < 1):
             raise ValueError(f'substeps must be an integer >= 1, got {self.substeps!r}')

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from hdd_common.scenario import DISTURBANCES
+from hdd_common.stamps import check_n_samples, check_ts_s
 from hdd_plant.flex import (
     GR_SECTIONS,
     Section,
@@ -799,11 +800,12 @@ class SpinStandScenario:
             raise ValueError(f'demand must be one of {", ".join(DEMAND_KINDS)}, '
                              f'got {self.demand!r}')
         _real('amplitude_um', self.amplitude_um)
-        _real('ts_s', self.ts_s, positive=True)
+        check_ts_s(self.ts_s)
         if not 0.0 < _real('frequency_hz', self.frequency_hz) < 0.5 / self.ts_s:
             raise ValueError(f'frequency_hz must lie in (0, Nyquist), got {self.frequency_hz!r}')
         if _real('duration_s', self.duration_s) < self.ts_s:
             raise ValueError(f'duration_s must be at least one sample, got {self.duration_s!r}')
+        check_n_samples(self.duration_s, self.ts_s)
         if not 0.0 <= _real('step_time_s', self.step_time_s) < self.duration_s:
             raise ValueError(f'step_time_s must lie in [0, duration_s), got {self.step_time_s!r}')
         if not isinstance(self.nn, str) or not self.nn:

@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from hdd_common.scenario import DISTURBANCES, StepScenario
@@ -59,17 +60,71 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--trace', type=Path, metavar='PATH',
                    help='write the per-sample trace as CSV (step, t, y, d, u_linear, u_nn, '
                         'f_true, f_hat)')
-    p.add_argument('--plot', type=Path, metavar='PATH', help='write the step response as PNG')
+    p.add_argument('--plot', type=Path, metavar='PATH',
+                   help='write the step response as a figure (.png, .pdf or .svg)')
+
+
+PLOT_SUFFIXES = {'.png': b'\x89PNG', '.pdf': b'%PDF', '.svg': b'<'}
+"""Figure formats and the first bytes of such a file."""
+
+
+def check_output_path(p: argparse.ArgumentParser, flag: str, path: Path | None, *,
+                      suffixes: Sequence[str] = (), image: bool = False) -> None:
+    """A derived output (``--json``, ``--trace``, ``--plot``) may be overwritten, but only a
+    file of its own kind in an existing directory: anything else is a one-line usage error.
+
+    Parameters
+    ----------
+    p : ArgumentParser
+        Reports the error (exit 2).
+    flag : str
+        The option, for the message (``'--plot'``).
+    path : Path or None
+        The value (None: not given).
+    suffixes : sequence of str
+        Allowed file name endings (empty: any).
+    image : bool
+        An existing file there must already be an image of its suffix's format.
+    """
+    if path is None:
+        return
+    if path.is_dir():
+        p.error(f'{flag} {str(path)!r}: is a directory')
+    if not path.parent.is_dir():
+        p.error(f'{flag}: directory {str(path.parent)!r} does not exist')
+    if suffixes and path.suffix.lower() not in suffixes:
+        p.error(f"{flag} {str(path)!r}: must end in {', '.join(suffixes)}")
+    if image and path.exists():
+        with open(path, 'rb') as fh:
+            head = fh.read(8).lstrip()
+        if not head.startswith(PLOT_SUFFIXES[path.suffix.lower()]):
+            p.error(f'{flag} {str(path)!r}: exists and is not a {path.suffix[1:]} image; '
+                    'refusing to overwrite it')
+
+
+def check_output_dir(p: argparse.ArgumentParser, flag: str, path: Path | None) -> None:
+    """An output directory (``--out``): created if missing, never a file."""
+    if path is None:
+        return
+    if path.exists() and not path.is_dir():
+        p.error(f'{flag} {str(path)!r}: is a file, not a directory')
+    parent = next((q for q in path.absolute().parents if q.exists()), None)
+    if parent is not None and not parent.is_dir():
+        p.error(f'{flag} {str(path)!r}: {str(parent)!r} is a file, not a directory')
+
+
+def check_outputs(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """:func:`check_output_path` of ``--json``, ``--trace`` (CSV) and ``--plot`` (a figure)."""
+    check_output_path(p, '--json', args.json)
+    check_output_path(p, '--trace', args.trace, suffixes=('.csv',))
+    check_output_path(p, '--plot', args.plot, suffixes=tuple(PLOT_SUFFIXES), image=True)
 
 
 def scenario_from_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> StepScenario:
     """Build the scenario, turning a validation error into a one-line usage error."""
     if args.substeps is not None and args.substeps < 1:
         p.error(f'--substeps must be at least 1, got {args.substeps}')
-    for flag in ('json', 'trace', 'plot'):
-        path = getattr(args, flag)
-        if path is not None and not path.parent.exists():
-            p.error(f'--{flag}: directory {str(path.parent)!r} does not exist')
+    check_outputs(p, args)
     try:
         return StepScenario(amplitude_um=args.amplitude, disturbance=args.disturbance,
                             nn=args.nn, duration_s=args.duration, ts_s=args.ts,
