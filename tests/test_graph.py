@@ -140,7 +140,6 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
     step = int(line.split('for step ')[1].split()[0])
     assert 0 < step < sc.n_steps
     assert res.processes[victim].returncode == -signal.SIGKILL
-    assert f'run test-run stopped at step {step} of {sc.n_steps}' in plant.stderr
     # What the plant had is on disk, marked incomplete, and equals the in-process run so far.
     tr, summary = load_trace(tmp_path / 't.npz')
     assert summary['complete'] is False and summary['trace_samples'] == step == tr.y.size
@@ -378,6 +377,38 @@ def test_run_graph_stops_every_process_on_a_signal(clean_env, tmp_path, sig):
             p.wait()
 
 
+def test_nodes_of_a_killed_orchestrator_stop(clean_env, tmp_path):
+    logs = tmp_path / 'logs'
+    p = subprocess.Popen(script_command('run_graph.py', '--nn', 'paper-sim', '--duration',
+                                        '1000', '--log-dir', str(logs)),
+                         env=clean_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        end = time.monotonic() + 180
+        while time.monotonic() < end:
+            err = logs / 'plant.err'
+            if err.exists() and 'step 0' in err.read_text(errors='replace'):
+                break
+            assert p.poll() is None, p.communicate()
+            time.sleep(0.05)
+        domain = int((logs / 'domain_id').read_text().split()[0])
+        assert len(_graph_processes(domain)) == 3
+        p.kill()  # SIGKILL: no handler of the orchestrator runs
+        p.communicate(timeout=60)
+        end = time.monotonic() + 60
+        while _graph_processes(domain) and time.monotonic() < end:
+            time.sleep(0.1)
+        assert _graph_processes(domain) == []
+        plant = (logs / 'plant.err').read_text()
+        assert 'plant: interrupted at step ' in plant, plant
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        for pid in _graph_processes(domain) if 'domain' in locals() else []:
+            os.kill(pid, signal.SIGKILL)
+
+
 def test_run_scenario_raises_with_every_exit_code(ros_domain):
     sc = StepScenario(nn='table2-node5', duration_s=0.01)
     with pytest.raises(GraphError) as info:
@@ -418,7 +449,8 @@ def test_node_graph_first_failure_stops_the_rest_and_escalates(ros_domain, tmp_p
     assert res.processes['failing'].stdout.split() == [str(ros_domain), 'LOCALHOST', 'False']
     assert res.processes['sleeper'].stopped and res.processes['sleeper'].returncode != 0
     assert res.processes['stubborn'].returncode == -signal.SIGTERM  # SIGINT was ignored
-    assert [p.name for p in res.failures()] == ['stubborn', 'sleeper', 'failing']
+    # The first to fail first, then those stopped, in the order they ended.
+    assert [p.name for p in res.failures()] == ['failing', 'sleeper', 'stubborn']
 
 
 def test_node_graph_helpers_are_stopped_without_failing(ros_domain, tmp_path):

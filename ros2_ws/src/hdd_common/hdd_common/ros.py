@@ -724,6 +724,10 @@ class LockstepNode(Node):
         """The node's loop; returns the process exit code."""
         raise NotImplementedError
 
+    def progress(self) -> str:
+        """Where the run stands, for the line of an interrupted node (``' at step k'``)."""
+        return ''
+
 
 def _say(node_name: str, text: str) -> None:
     sys.stderr.write(f'{node_name}: {text}\n')
@@ -761,7 +765,7 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         _say(node_name, f'error: {exc}')
         code = EXIT_FAILURE
     except (KeyboardInterrupt, ExternalShutdownException):
-        _say(node_name, 'interrupted')
+        _say(node_name, 'interrupted' + (node.progress() if node is not None else ''))
         code = EXIT_INTERRUPTED
     finally:
         shutdown(node, node_name, code)
@@ -1143,6 +1147,12 @@ class ReactiveNode(LockstepNode):
             if progressed:
                 heard = True
                 deadline = wall_deadline(self.timeout_s)
+
+    def progress(self) -> str:
+        """``' after N samples of run R'`` once joined."""
+        if getattr(self, 'run_id', None) is None:
+            return ' before joining a run'
+        return f' after {self.samples} samples of run {self.run_id}'
 
     def _end(self, n: int) -> int:
         if n != self.samples:

@@ -253,7 +253,6 @@ class PlantNode(LockstepNode):
             self._finish()
         except BaseException:
             self._close_trace(self._summary(time.perf_counter() - t0), complete=False)
-            log.error(f'run {self.run_id} stopped at step {self.k} of {self.scenario.n_steps}')
             raise
         summary = self._summary(loop_s)
         odd = '; '.join(f'{kind} ' + ', '.join(f'{k} {v}' for k, v in per.items())
@@ -262,6 +261,13 @@ class PlantNode(LockstepNode):
                  f'us/sample (wall); messages {odd}')
         self._close_trace(summary, complete=True)
         return EXIT_OK
+
+    def progress(self) -> str:
+        """``' at step k of n (run R)'`` (before the loop: the handshake)."""
+        k = getattr(self, 'k', None)
+        if k is None:
+            return f' during the start handshake of run {self.run_id}'
+        return f' at step {k} of {self.scenario.n_steps} (run {self.run_id})'
 
     def _summary(self, loop_s: float) -> dict:
         return {

@@ -179,6 +179,8 @@ class ProcessResult:
     stopped: bool
     """True if the orchestrator stopped it (it did not exit by itself)."""
     helper: bool = False
+    ended_s: float = math.inf
+    """``time.monotonic()`` when the orchestrator saw it gone (inf: never seen running out)."""
 
     @property
     def ok(self) -> bool:
@@ -208,8 +210,10 @@ class GraphResult:
                 and all(p.ok for p in self.processes.values()))
 
     def failures(self) -> list[ProcessResult]:
-        """Processes that did not end well, the first to fail first."""
-        return [p for p in self.processes.values() if not p.ok]
+        """Processes that did not end well, the first to fail first (those that ended by
+        themselves in the order they ended, then those the orchestrator stopped)."""
+        return sorted((p for p in self.processes.values() if not p.ok),
+                      key=lambda p: (p.stopped, p.ended_s))
 
     def describe(self, lines: int = 5) -> str:
         """Human-readable account of the failures."""
@@ -225,12 +229,42 @@ class GraphResult:
         return '\n'.join(out)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int):
+    """``preexec_fn`` of a graph process: SIGTERM it when the orchestrator dies.
+
+    A node runs in a session of its own (so a Ctrl-C reaches it only through the
+    orchestrator); without this, a SIGKILLed orchestrator would leave its nodes running to
+    the end of the run. SIGTERM lets each node end as on Ctrl-C (the recorder finalises its
+    bag). Linux only; elsewhere a no-op.
+    """
+    def arm() -> None:
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            return
+        if os.getppid() != parent:  # the orchestrator died before prctl took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+    return arm
+
+
 class _Proc:
     def __init__(self, name: str, argv: list[str], popen: subprocess.Popen, out: Path,
                  err: Path, helper: bool) -> None:
         self.name, self.argv, self.popen = name, argv, popen
         self.out, self.err, self.helper = out, err, helper
         self.stopped = False
+        self.ended_s = math.inf
+
+    def poll(self) -> int | None:
+        code = self.popen.poll()
+        if code is not None and self.ended_s == math.inf:
+            self.ended_s = time.monotonic()
+        return code
 
 
 class NodeGraph:
@@ -325,7 +359,8 @@ class NodeGraph:
         err = self.log_dir / f'{name}.err'
         with open(out, 'wb') as fo, open(err, 'wb') as fe:
             popen = subprocess.Popen(list(argv), stdout=fo, stderr=fe, stdin=subprocess.DEVNULL,
-                                     env=full_env, start_new_session=True)
+                                     env=full_env, start_new_session=True,
+                                     preexec_fn=_die_with(os.getpid()))
         self._procs[name] = _Proc(name, list(argv), popen, out, err, helper)
         return popen
 
@@ -358,7 +393,7 @@ class NodeGraph:
         timed_out = False
         try:
             while True:
-                codes = {n: p.popen.poll() for n, p in self._procs.items()}
+                codes = {n: p.poll() for n, p in self._procs.items()}
                 if until is not None:
                     if all(codes[n] is not None for n in until):
                         break
@@ -383,7 +418,7 @@ class NodeGraph:
         Idempotent; always leaves no process of the graph behind.
         """
         # Only processes not yet reaped are signalled: a reaped pid may belong to someone else.
-        alive = [p for p in self._procs.values() if p.popen.poll() is None]
+        alive = [p for p in self._procs.values() if p.poll() is None]
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             if not alive:
                 break
@@ -394,11 +429,11 @@ class NodeGraph:
             end = time.monotonic() + (self.stop_timeout_s if sig != signal.SIGKILL else 30.0)
             while alive and time.monotonic() < end:
                 time.sleep(0.01)
-                alive = [p for p in alive if p.popen.poll() is None]
+                alive = [p for p in alive if p.poll() is None]
         prev = self.result
         self.result = GraphResult(
             processes={n: ProcessResult(n, p.argv, p.popen.returncode, _read(p.out),
-                                        _read(p.err), p.stopped, p.helper)
+                                        _read(p.err), p.stopped, p.helper, p.ended_s)
                        for n, p in self._procs.items()},
             timed_out=timed_out or (prev.timed_out if prev else False),
             interrupted=interrupted or (prev.interrupted if prev else False))
