@@ -11,6 +11,9 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
   (measured by the plant from step 0 to the last step, without start-up and handshake);
 * ``inprocess_step_us``: :func:`hdd_sim.loop.simulate` per sample, same scenario;
+* ``--soak [N]`` (alone): N samples (default 10^6) through the graph with the streamed trace
+  and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
+  under 5 MB each) and ``soak_trace_equals_inprocess``;
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
   (both loops, all configurations, sweeps, spectra, 100-run step averages, sensitivity runs;
   figures excluded), once, after the loop figures (``--no-spinstand`` skips it).
@@ -36,6 +39,7 @@ import time
 from pathlib import Path
 
 from hdd_common.scenario import StepScenario
+from hdd_sim.cli import OneLineParser, check_output_path
 from hdd_sim.graph import GraphError, NodeGraph, install_sigterm_handler, run_scenario
 from hdd_sim.loop import simulate
 
@@ -201,8 +205,72 @@ def spinstand_study() -> float:
     return time.perf_counter() - t0
 
 
+SOAK_RSS_TARGET_MB = 5.0
+
+
+def _rss_kb(pid: int) -> int | None:
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def soak(n: int, poll_s: float = 0.5) -> dict:
+    """Memory of every node over one long graph run (``--soak``).
+
+    Samples each node's resident set every ``poll_s`` from step 0 (the plant's log line) to
+    the end, and reports per node the growth from 10 % to 100 % of the loop's wall time, and
+    whether the plant's trace (``.npz``, streamed) equals the in-process run bit for bit.
+    """
+    import numpy as np
+
+    from hdd_sim.graph import load_trace, scenario_parameters, write_params_file
+
+    sc = StepScenario(nn='paper-sim', duration_s=n * 1e-4, ts_s=1e-4)
+    with NodeGraph() as g:
+        trace = g.log_dir / 'trace.npz'
+        params = scenario_parameters(sc, trace_path=trace, record_weights=True)
+        pfile = write_params_file(g.log_dir / 'params.yaml', params)
+        for name in params:
+            g.start_node(name, params_files=[pfile])
+        series: dict[str, list[tuple[float, int]]] = {name: [] for name in params}
+        t_start = None
+        err = g.log_dir / 'plant.err'
+        while g.running() == list(params) or 'plant' in g.running():
+            now = time.monotonic()
+            if t_start is None and err.exists() and 'step 0' in err.read_text():
+                t_start = now
+            if t_start is not None:
+                for name in params:
+                    rss = _rss_kb(g.pid(name))
+                    if rss is not None:
+                        series[name].append((now, rss))
+            if any(c not in (None, 0) for c in (p.popen.poll() for p in g._procs.values())):
+                break
+            time.sleep(poll_s)
+        result = g.wait(timeout_s=120)
+        if not result.ok or t_start is None:
+            raise GraphError('soak run failed:\n' + result.describe(), result)
+        tr, summary = load_trace(trace)
+    t_end = max(t for pts in series.values() for t, _ in pts)
+    growth = {}
+    for name, pts in series.items():
+        at10 = next(r for t, r in pts if t >= t_start + 0.1 * (t_end - t_start))
+        growth[name] = (pts[-1][1] - at10) / 1024.0
+    ref = simulate(sc)
+    equal = all(np.array_equal(getattr(tr, c), getattr(ref, c))
+                for c in ('y', 'u_linear', 'u_nn', 'f_hat', 'f_true')) and np.array_equal(
+        tr.weights, ref.weights)
+    return {'soak_samples': n, 'soak_rss_growth_mb': growth,
+            'soak_rss_mb_at_end': {k: v[-1][1] / 1024.0 for k, v in series.items()},
+            'soak_trace_equals_inprocess': bool(equal), 'soak_step_us': summary['step_us']}
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog='bench.py', description=__doc__.split('\n\n')[0])
+    p = OneLineParser(prog='bench.py', description=__doc__.split('\n\n')[0])
     p.add_argument('--json', type=Path, metavar='PATH', help='write the figures as JSON')
     p.add_argument('--samples', type=int, default=20000,
                    help='samples per graph run and round trips per ping-pong (default 20000)')
@@ -211,16 +279,34 @@ def main(argv: list[str] | None = None) -> int:
                    help='skip the executor ping-pong (reference figure only)')
     p.add_argument('--no-spinstand', action='store_true',
                    help='skip timing the spin-stand study')
+    p.add_argument('--soak', type=int, nargs='?', const=1_000_000, metavar='N',
+                   help='only the soak: N samples (default 10^6) through the graph, RSS growth '
+                        'of every node and the trace against the in-process run')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.role:
         return _peer(args.role, args.n)
+    if args.soak is not None and not 1000 <= args.soak <= 10**8:
+        p.error(f'--soak must lie in [1000, 100000000] samples, got {args.soak}')
     if args.samples < 1000 or args.repeats < 1:
         p.error('--samples must be at least 1000 and --repeats at least 1')
-    if args.json is not None and not args.json.parent.is_dir():
-        p.error(f'--json: directory {str(args.json.parent)!r} does not exist')
+    check_output_path(p, '--json', args.json)
     install_sigterm_handler()
+    if args.soak is not None:
+        try:
+            out = soak(args.soak)
+        except GraphError as exc:
+            print(f'bench.py: error: {exc}', file=sys.stderr)
+            return 1
+        out['targets'] = {f'every node grows < {SOAK_RSS_TARGET_MB:g} MB from 10 % to 100 %':
+                          all(v < SOAK_RSS_TARGET_MB for v in out['soak_rss_growth_mb'].values()),
+                          'trace equals the in-process run': out['soak_trace_equals_inprocess']}
+        text = json.dumps(out, indent=2)
+        print(text)
+        if args.json is not None:
+            args.json.write_text(text + '\n')
+        return 0
     ts = 1e-4
     scenario = StepScenario(nn='paper-sim', duration_s=args.samples * ts, ts_s=ts)
     runs: dict[str, list[float]] = {'pingpong_rtt_us': [], 'pingpong_executor_rtt_us': [],
@@ -231,7 +317,8 @@ def main(argv: list[str] | None = None) -> int:
             runs['pingpong_rtt_us'].append(pingpong(args.samples))
             s = graph_step(scenario)
             runs['graph_step_us'].append(s['step_us'])
-            ignored.append(sum(s['ignored'].values()))
+            ignored.append(sum(sum(s[kind].values()) for kind in ('ignored', 'foreign',
+                                                                    'malformed')))
             if not args.no_executor:
                 runs['pingpong_executor_rtt_us'].append(pingpong(args.samples // 4, True))
             runs['inprocess_step_us'].append(inprocess_step(scenario))

@@ -14,14 +14,14 @@ from hdd_sim.cli import OneLineParser
 from hdd_sim.reproduction import AMPLITUDES_UM, gamma_sweep
 
 
-def _floats(text: str) -> list[float]:
+def _floats(p: OneLineParser, flag: str, text: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(',')]
     except ValueError:
-        raise SystemExit(f'tune_gamma.py: error: not a comma-separated list: {text!r}') from None
+        p.error(f'{flag}: not a comma-separated list: {text!r}')
     bad = [v for v in vals if not math.isfinite(v) or v <= 0.0]
     if bad:
-        raise SystemExit(f'tune_gamma.py: error: values must be positive, got {bad[0]!r}')
+        p.error(f'{flag}: values must be positive, got {bad[0]!r}')
     return vals
 
 
@@ -32,7 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--ratio', default='0.3,0.5,1,1.5,2',
                    help='off-centre / central gain ratios, comma separated')
     args = p.parse_args(argv)
-    centrals, ratios = _floats(args.central), _floats(args.ratio)
+    centrals = _floats(p, '--central', args.central)
+    ratios = _floats(p, '--ratio', args.ratio)
     amps = ' / '.join(f'{a:g}' for a in AMPLITUDES_UM)
     print(f'Settling time (ms) / overshoot for steps of {amps} um, full f_V, paper-sim nodes.\n')
     print('| ratio | ' + ' | '.join(f'Gamma_c = {g:g}' for g in centrals) + ' |')
