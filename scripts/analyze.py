@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""Step metrics and the paper's Figs. 3-4 analogues from recorded bags.
+"""Metrics and the paper's Figs. 3-4 analogues from recorded bags, each run labelled from its
+announcements (step metrics of a Section 5 run, the error rejection of a spin-stand sine run,
+the comparison with its source of an open-loop NN replay).
 
     analyze.py BAG... [--json PATH] [--plot DIR] [--window MS] [--reader rosbags|mcap]
 

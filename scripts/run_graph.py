@@ -16,15 +16,12 @@ import argparse
 import contextlib
 import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from hdd_common.metrics import step_metrics
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
+from hdd_sim.analysis import spinstand_metrics
 from hdd_sim.bag import BagPathError, check_new_bag_path
 from hdd_sim.cli import (
     OneLineParser,
@@ -96,40 +93,6 @@ def spinstand_from_args(p: argparse.ArgumentParser,
         p.error(f'--nn {sc.nn} is tuned for --ts {named_config(sc.nn).ts_s!r}, not '
                 f'{sc.ts_s!r} (the spin stand takes a Table 2 set, table2-*)')
     return sc
-
-
-def spinstand_metrics(trace, sc: SpinStandScenario) -> dict:
-    """Position error e = y - d of a spin-stand run, and what its demand measures.
-
-    Always ``error_rms_um``, ``error_3sigma_um`` (about the mean), ``error_max_abs_um`` and
-    ``steps``. Sine: ``error_rejection_db`` = 20 log10(|E| / A), E the first harmonic of e
-    over the whole periods in the second half of the run (from rest, the first half is the
-    transient; NaN if no whole period fits), and that window. Step: the step metrics of
-    :func:`hdd_common.metrics.step_metrics`.
-    """
-    from hdd_sim.spinstand.measure import error_rejection_db, first_harmonic, sigma3
-
-    e = trace.y - trace.d
-    n = e.size
-    out: dict = {'steps': n, 'error_rms_um': float(np.sqrt(np.mean(e * e))),
-                 'error_3sigma_um': sigma3(e), 'error_max_abs_um': float(np.max(np.abs(e)))}
-    if sc.demand == 'sine':
-        period = 1.0 / (sc.frequency_hz * sc.ts_s)  # samples per period
-        m = math.floor((n - n // 2) / period)
-        if m >= 1:
-            size = round(m * period)
-            k0 = n - size
-            er = error_rejection_db(first_harmonic(e[k0:], sc.frequency_hz, sc.ts_s, k0),
-                                    sc.amplitude_um)
-            out.update(error_rejection_db=float(er), error_rejection_window=[k0, n],
-                       error_rejection_periods=m)
-        else:
-            out.update(error_rejection_db=math.nan, error_rejection_window=None,
-                       error_rejection_periods=0)
-    elif sc.demand == 'step':
-        out.update(step_metrics(trace.t, trace.y, sc.amplitude_um,
-                                round(sc.step_time_s / sc.ts_s) * sc.ts_s))
-    return out
 
 
 def describe_spinstand(sc: SpinStandScenario, sep: str = ', ') -> str:

@@ -1,7 +1,10 @@
-"""Analysis from bags: metrics equal to the run's, Figs. 3-4 analogues, the study report."""
+"""Analysis from bags: metrics equal to the run's, labels from the announcements, spin-stand
+error rejection, open-loop replays reported as such, refused bags, Figs. 3-4 analogues, the
+study report."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -9,11 +12,16 @@ import numpy as np
 import pytest
 from rosbag_helpers import PY, start, stop
 
+from hdd_common.metrics import step_metrics
 from hdd_common.scenario import StepScenario
+from hdd_nn.rbf import named_config
+from hdd_plant.spinstand import SpinStandScenario
 from hdd_sim import analysis
 from hdd_sim import bag as hbag
 from hdd_sim.loop import make_nn_config, simulate, trace_metrics
 from hdd_sim.reproduction import CASES, run_study
+from hdd_sim.spinstand.loops import stepwise_run
+from hdd_sim.spinstand.measure import error_rejection_db, first_harmonic
 
 ANALYZE = [PY, 'scripts/analyze.py']
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
@@ -73,6 +81,123 @@ def test_cli_prints_metrics_writes_json_and_figures(study_bags, tmp_path):
         assert data.startswith(PNG_MAGIC) and len(data) > 20_000
 
 
+def test_every_run_is_labelled_from_its_announcements(study_bags):
+    p, sc, _ = study_bags[(1.0, 'nn')]
+    m = analysis.bag_metrics(hbag.read_bag(p))
+    g = named_config('paper-sim').gamma
+    assert m['label'] == ('peng, step 1 um at 1 ms, disturbance full, pid controller, nn '
+                          f'paper-sim (l=3, Gamma [{g[0]:g}, {g[1]:g}, {g[2]:g}], law descent)')
+    assert m['kind'] == 'step' and m['controller'] == 'pid' and m['plant_model'] == 'peng'
+    p, sc, _ = study_bags[(0.1, 'nominal')]
+    m = analysis.bag_metrics(hbag.read_bag(p))
+    assert m['label'].endswith('disturbance none, pid controller, nn off')
+
+
+@pytest.fixture(scope='module')
+def spin_bags(tmp_path_factory):
+    """A spin-stand sine run with a Table 2 set and a spin-stand step run."""
+    d = tmp_path_factory.mktemp('spin')
+    sine = SpinStandScenario(demand='sine', frequency_hz=500.0, duration_s=0.01,
+                             nn='table2-node5', seed=3)
+    step = SpinStandScenario(demand='step', amplitude_um=0.1, step_time_s=0.001,
+                             duration_s=0.01, seed=1)
+    out = {}
+    for name, sc in (('sine', sine), ('step', step)):
+        tr = stepwise_run('section6', sc)
+        cfg = named_config(sc.nn) if sc.nn != 'off' else None
+        hbag.write_trace_bag(d / name, tr, sc, cfg)
+        out[name] = (d / name, sc, tr)
+    return out
+
+
+def test_a_spinstand_sine_run_gives_its_error_rejection(spin_bags):
+    p, sc, tr = spin_bags['sine']
+    m = analysis.bag_metrics(hbag.read_bag(p))
+    assert m['kind'] == 'spinstand' and 'settling_time_s' not in m
+    n = sc.n_steps  # 330 samples, 5 whole periods in the second half
+    period = 1.0 / (sc.frequency_hz * sc.ts_s)
+    periods = int((n - n // 2) // period)
+    k0 = n - round(periods * period)
+    e = tr.y - tr.d
+    want = float(error_rejection_db(first_harmonic(e[k0:], sc.frequency_hz, sc.ts_s, k0),
+                                    sc.amplitude_um))
+    assert m['error_rejection_db'] == want and m['error_rejection_periods'] == periods
+    assert m['error_rejection_window'] == [k0, n]
+    assert m['label'].startswith('spinstand, sine 0.2 um at 500 Hz, disturbance full (torque), '
+                                 'disk rro, windage, noise, seed 3, section6 controller, nn '
+                                 'table2-node5 (l=1, ')
+
+
+def test_a_spinstand_step_run_gives_its_step_metrics(spin_bags):
+    p, sc, tr = spin_bags['step']
+    m = analysis.bag_metrics(hbag.read_bag_mcap(p))
+    want = step_metrics(tr.t, tr.y, sc.amplitude_um, sc.step_time_s)
+    assert {k: m[k] for k in want} == pytest.approx(want, rel=0, abs=1e-9)
+    assert 'error_rejection_db' not in m and m['label'].endswith('nn off')
+
+
+def test_cli_on_spinstand_bags(spin_bags, tmp_path):
+    paths = [str(p) for p, _, _ in spin_bags.values()]
+    rc, out, err = stop(start([*ANALYZE, *paths, '--json', str(tmp_path / 'm.json'),
+                               '--plot', str(tmp_path / 'fig')]), 120)
+    assert rc == 0, err
+    lines = out.strip().splitlines()
+    assert len(lines) == 2
+    assert 'error rejection' in lines[0] and 'settling' in lines[1]
+    assert err.count('not drawn') == 2
+    got = json.loads((tmp_path / 'm.json').read_text())
+    assert [m['scenario']['plant_model'] for m in got] == ['spinstand', 'spinstand']
+
+
+def test_bags_without_a_run_or_of_a_failed_recording_are_refused(tmp_path):
+    with hbag.RunBagWriter(tmp_path / 'empty') as w:
+        w.close('timeout')
+    sc = StepScenario(duration_s=0.002)
+    _, desc = hbag.describe_run(sc)
+    with hbag.RunBagWriter(tmp_path / 'failed', desc) as w:
+        w.extra['error'] = 'boom'
+        w.close('error')
+    for name, text in (('empty', "the bag holds no run (status 'timeout')"),
+                       ('failed', "the recording failed (status 'error': boom)")):
+        rc, out, err = stop(start([*ANALYZE, str(tmp_path / name)]), 60)
+        assert rc == 1 and out == ''
+        lines = err.strip().splitlines()
+        assert lines == [f'analyze.py: error: {tmp_path / name}: {text}; not analysed'], err
+
+
+def test_an_open_loop_replay_is_reported_as_one(study_bags, tmp_path):
+    """A replay.py --drive bag: what that run is (the source, the NN driven, max |u_NL -
+    recorded u_NL| against the source bag), never the source's step metrics."""
+    from hdd_nn.rbf import RbfCompensator
+
+    src, sc, tr = study_bags[(1.0, 'nn')]
+    out = tmp_path / 'drive'
+    rc, _, err = stop(start([PY, 'scripts/replay.py', str(src), '--drive', 'nn', '--out',
+                             str(out), '--config-json', '{"gamma": [0.03, 0.03, 0.02]}']), 180)
+    assert rc == 0, err
+    cfg = dataclasses.replace(named_config('paper-sim'), gamma=(0.03, 0.03, 0.02),
+                              name='custom')
+    nn = RbfCompensator(cfg)
+    nn.reset()
+    u = np.array([nn.update(y, d)[0] for y, d in zip(tr.y, tr.d, strict=True)])
+    rc, text, err = stop(start([*ANALYZE, str(out), str(src), '--json',
+                                str(tmp_path / 'm.json'), '--plot', str(tmp_path / 'fig')]), 120)
+    assert rc == 0, err
+    drive_line, src_line = text.strip().splitlines()[:2]
+    assert drive_line.startswith(f'{out}: open-loop NN replay of {src} (run in-process, peng), '
+                                 'nn custom (l=3, Gamma [0.03, 0.03, 0.02], law descent)')
+    assert ': open loop, 300 samples, max |u_NL - recorded u_NL| = ' in drive_line
+    assert '(source bag)' in drive_line
+    assert 'settling' not in drive_line and 'overshoot' not in drive_line
+    assert 'settling' in src_line
+    m = json.loads((tmp_path / 'm.json').read_text())[0]
+    assert m['kind'] == 'open_loop' and m['steps'] == 300 and m['compared'] == 'source bag'
+    assert 'settling_time_s' not in m and m['plant_model'] == 'replay'
+    assert m['max_abs_du_v'] == pytest.approx(float(np.max(np.abs(u - tr.u_nn))), abs=1e-12)
+    assert m['nn_config']['gamma'] == [0.03, 0.03, 0.02]
+    assert (tmp_path / 'fig' / 'step_1um.png').read_bytes().startswith(PNG_MAGIC)
+
+
 def test_several_bags_of_one_case_overlay(study_bags, tmp_path):
     p, sc, _ = study_bags[(1.0, 'nn')]
     other = tmp_path / 'nn_again'
@@ -117,7 +242,7 @@ def test_bag_runner_feeds_the_study_from_bags(tmp_path):
 
 def test_bag_runner_refuses_an_incomplete_bag(tmp_path):
     def broken(sc, path):
-        with hbag.RunBagWriter(path, sc) as w:
+        with hbag.RunBagWriter(path, hbag.describe_run(sc)[1]) as w:
             w.close('interrupted')
 
     runner = analysis.bag_runner(broken, tmp_path / 'bags')

@@ -1,5 +1,7 @@
-"""scripts/run_graph.py --bag: the recorded bag equals the run's trace; existing paths refused."""
+"""scripts/run_graph.py --bag: the recorded bag equals the run's trace and holds what the nodes
+announced, for a Section 5 and a spin-stand run; existing paths refused."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -7,28 +9,61 @@ from pathlib import Path
 import numpy as np
 
 from hdd_common.scenario import StepScenario
+from hdd_nn.rbf import named_config
+from hdd_plant.spinstand import SpinStandScenario
+from hdd_sim import analysis
 from hdd_sim import bag as hbag
 from hdd_sim.loop import read_trace_csv, simulate
+from hdd_sim.spinstand.loops import stepwise_run
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_GRAPH = ROOT / 'scripts' / 'run_graph.py'
 
 
 def test_run_graph_records_the_run(tmp_path):
-    bag, csv = tmp_path / 'run', tmp_path / 'trace.csv'
+    bag, csv, js = tmp_path / 'run', tmp_path / 'trace.csv', tmp_path / 'run.json'
     r = subprocess.run([sys.executable, str(RUN_GRAPH), '--amplitude', '0.5', '--nn',
                         'paper-sim', '--duration', '0.02', '--bag', str(bag), '--trace',
-                        str(csv)], capture_output=True, text=True, timeout=300)
+                        str(csv), '--json', str(js)], capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stderr
     assert f'bag: {bag}' in r.stdout
     wire = read_trace_csv(csv)
-    ref = simulate(StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.02))
+    sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.02)
+    ref = simulate(sc)
+    run_id = json.loads(js.read_text())['graph']['run_id']
     for reader in (hbag.read_bag, hbag.read_bag_mcap):
         rec = reader(bag)
         assert rec.run['status'] == 'complete' and rec.run['samples'] == 200
+        assert hbag.check_run(rec) == []
+        assert rec.run_id == run_id and rec.scenario == sc
+        assert rec.nn_config == named_config('paper-sim')
         for f in ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat'):
             np.testing.assert_array_equal(getattr(rec.trace, f), getattr(wire, f), err_msg=f)
             np.testing.assert_array_equal(getattr(rec.trace, f), getattr(ref, f), err_msg=f)
+
+
+def test_run_graph_records_a_spinstand_run(tmp_path):
+    bag, csv = tmp_path / 'ss', tmp_path / 'trace.csv'
+    r = subprocess.run([sys.executable, str(RUN_GRAPH), '--spinstand', '--demand', 'sine',
+                        '--frequency', '500', '--duration', '0.01', '--nn', 'table2-node5',
+                        '--seed', '3', '--bag', str(bag), '--trace', str(csv)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    sc = SpinStandScenario(demand='sine', frequency_hz=500.0, duration_s=0.01,
+                           nn='table2-node5', seed=3)
+    ref = stepwise_run('section6', sc)
+    wire = read_trace_csv(csv)
+    rec = hbag.read_bag(bag)
+    assert rec.run['status'] == 'complete' and hbag.check_run(rec) == []
+    assert rec.scenario == sc and rec.plant_model == 'spinstand'
+    for f in ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat'):
+        np.testing.assert_array_equal(getattr(rec.trace, f), getattr(wire, f), err_msg=f)
+        np.testing.assert_array_equal(getattr(rec.trace, f), getattr(ref, f), err_msg=f)
+    # analysed like the run_graph.py line says
+    m = analysis.bag_metrics(rec)
+    line = [ln for ln in r.stdout.splitlines() if 'error rejection' in ln][0]
+    assert f"error rejection {m['error_rejection_db']:.2f} dB" in line
 
 
 def test_run_graph_refuses_an_existing_bag_before_starting(tmp_path):

@@ -11,6 +11,8 @@
   <exec_depend>hdd_plant</exec_depend>
   <exec_depend>hdd_controller</exec_depend>
   <exec_depend>hdd_nn</exec_depend>
+  <exec_depend>hdd_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

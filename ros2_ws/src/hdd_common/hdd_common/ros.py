@@ -857,13 +857,17 @@ class LockstepMaster:
         The :data:`~hdd_common.wire.PLANT_DESCRIPTION` fields after ``run_id``.
     passive : iterable of str
         Inputs that do not wake the loop (see :class:`InputWaiter`).
+    pinned : mapping of int to bytes
+        Inputs pinned in advance (index -> GID of a peer the caller started itself, from the
+        ROS graph): another publisher answering the run there is foreign, not a collision.
     """
 
     HELLO_PERIOD_S = 0.05
     COLLISION_CHECK_EVERY = 1000  # samples between checks for another master mid-run
 
     def __init__(self, node: Node, inputs: Sequence[topics.Topic], *, run_id: str,
-                 description: Sequence[Any], passive: Iterable[str] = ()) -> None:
+                 description: Sequence[Any], passive: Iterable[str] = (),
+                 pinned: Mapping[int, bytes] | None = None) -> None:
         self.node = node
         self.run_id = run_id
         self.pub_meas = create_publisher(node, topics.MEASUREMENT)
@@ -872,6 +876,8 @@ class LockstepMaster:
         self._desc = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description)
         subs = [(t, create_subscription(node, t)) for t in inputs]
         self.waiter = InputWaiter(node, subs, passive=passive)
+        self._prepinned = dict(pinned or {})
+        self.waiter.pins.update(self._prepinned)
         desc_sub = create_subscription(node, topics.PLANT_DESCRIPTION)
         self._others = InputWaiter(node, [(topics.PLANT_DESCRIPTION, desc_sub)])
         self.other_runs: dict[str, str] = {}  # run id -> participant, other masters seen
@@ -951,6 +957,9 @@ class LockstepMaster:
         while (r := waiter.take_raw(i)) is not None:
             buf, gid = r
             pin = waiter.pins.get(i)
+            if pin is not None and gid != pin and i in self._prepinned:
+                waiter.foreign[name] += 1
+                continue
             if pin is not None and gid != pin:
                 # A second publisher answering this run: two graphs (or two peers of one
                 # role) on one domain. Never let it in; refuse to start.

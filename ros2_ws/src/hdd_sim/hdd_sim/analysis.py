@@ -1,12 +1,26 @@
-"""Step metrics and the paper's Figs. 3-4 from recorded bags.
+"""Metrics and the paper's Figs. 3-4 from recorded bags, every run labelled from its
+announcements.
 
 ``scripts/analyze.py BAG... [--json PATH] [--plot DIR]`` (console script ``analyze_bags``):
-reads each bag (:func:`hdd_sim.bag.read_bag`), computes the step metrics with
-:func:`hdd_sim.loop.trace_metrics` (the function ``run_graph.py`` and ``simulate.py`` print),
-and draws per step height one figure of three panels, the analogue of the paper's Figs. 3 and
-4: (a) demand with the NN-compensated, uncompensated and nominal (f_V = 0) responses, (b) f_V
-against its estimate f_hat, (c) the NN weights over time. Several bags overlay; bags of the
-same case (e.g. two NN configurations on the same step) get their own colours.
+reads each bag (:func:`hdd_sim.bag.read_bag`) and labels it from what its nodes announced
+(plant model, scenario, controller kind, NN configuration name, number of nodes l and Gamma,
+or off). What it computes depends on the run:
+
+* a Section 5 run (``plant_model 'peng'``): the step metrics of
+  :func:`hdd_sim.loop.trace_metrics` (the function ``run_graph.py`` and ``simulate.py`` print);
+* a spin-stand run (``'spinstand'``): the position error e = y - d and, for a sine demand, the
+  first-harmonic error rejection over the whole periods of the second half of the run
+  (:mod:`hdd_sim.spinstand.measure`), for a step demand the step metrics;
+* an open-loop NN replay (``'replay'``, ``replay.py --drive nn``): what that run is, max
+  |u_NL - recorded u_NL| and max |f_hat - recorded f_hat| against its source bag, the samples
+  and the NN configuration driven -- never step metrics, since its y is the source run's.
+
+A bag whose recording (or drive) failed, status ``error``, or that holds no run is refused
+with one line. Per step height one figure of three panels, the analogue of the paper's Figs. 3
+and 4: (a) demand with the NN-compensated, uncompensated and nominal (f_V = 0) responses, (b)
+f_V against its estimate f_hat, (c) the NN weights over time. Several bags overlay; bags of the
+same case (e.g. two NN configurations on the same step) get their own colours; spin-stand runs
+are not drawn there.
 
 :func:`report_from_bags` turns the nine bags of the Section 5 study into
 ``results/sim_study/report.md`` (via :func:`hdd_sim.reproduction.write_report`), and
@@ -28,6 +42,7 @@ import numpy as np
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - backend first
 
+from hdd_common import topics as tp  # noqa: E402
 from hdd_common.scenario import StepScenario  # noqa: E402
 from hdd_sim import bag as hbag  # noqa: E402
 
@@ -41,7 +56,11 @@ CASE_LABEL = {'nn': 'NN-compensated', 'uncompensated': 'not NN-compensated',
               'nominal': 'nominal (f_V = 0)'}
 
 
-def case_of(scenario: StepScenario) -> str:
+class AnalysisError(ValueError):
+    """A bag the analysis refuses (one line naming the bag and why)."""
+
+
+def case_of(scenario) -> str:
     """Study case of a scenario: ``nn`` (add-on on), ``nominal`` (f_V = 0, no add-on) or
     ``uncompensated`` (disturbed plant, no add-on)."""
     if scenario.nn != 'off':
@@ -49,32 +68,169 @@ def case_of(scenario: StepScenario) -> str:
     return 'nominal' if scenario.disturbance == 'none' else 'uncompensated'
 
 
+def is_open_loop(rec: hbag.RecordedRun) -> bool:
+    """Whether a bag is an open-loop NN replay (``replay.py --drive nn``, ``plant_model
+    'replay'``): its y is another run's, not a response to its own u_NL."""
+    return rec.open_loop
+
+
+def check_analysable(rec: hbag.RecordedRun) -> None:
+    """Refuse a bag that holds no run or whose recording (or replay drive) failed.
+
+    Raises
+    ------
+    AnalysisError
+        One line naming the bag and the reason.
+    """
+    status = rec.run.get('status', 'unknown')
+    if rec.scenario is None:
+        raise AnalysisError(f'{rec.path}: the bag holds no run (status {status!r}); '
+                            'not analysed')
+    if status == 'error':
+        what = 'the open-loop replay' if rec.open_loop else 'the recording'
+        why = (rec.run.get('extra') or {}).get('error')
+        raise AnalysisError(f'{rec.path}: {what} failed (status {status!r}'
+                            + (f': {why}' if why else '') + '); not analysed')
+
+
+def nn_label(nn_config: dict | None) -> str:
+    """``nn NAME (l=L, Gamma [...])`` of a recorded configuration, ``nn off`` without one."""
+    if nn_config is None:
+        return 'nn off'
+    gamma = ', '.join(f'{g:g}' for g in nn_config.get('gamma', ()))
+    return (f"nn {nn_config.get('name') or 'custom'} (l={len(nn_config.get('gamma', ()))}, "
+            f'Gamma [{gamma}], law {nn_config.get("law")})')
+
+
+def scenario_label(rec: hbag.RecordedRun) -> str:
+    """The run's demand and disturbances as announced."""
+    sc = rec.scenario
+    if isinstance(sc, StepScenario):
+        return (f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms, disturbance '
+                f'{sc.disturbance}')
+    demand = {'sine': f'sine {sc.amplitude_um:g} um at {sc.frequency_hz:g} Hz',
+              'step': f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms',
+              'none': 'd = 0'}[sc.demand]
+    disk = ', '.join(n for n in ('rro', 'windage', 'noise') if getattr(sc, n)) or 'none'
+    return (f'{demand}, disturbance {sc.disturbance} ({sc.pivot_scaling}), disk {disk}, '
+            f'seed {sc.seed}')
+
+
+def run_label(rec: hbag.RecordedRun) -> str:
+    """Everything a run is, from its announcements: model, scenario, controller, NN."""
+    if rec.open_loop:
+        d = rec.scenario_dict
+        return (f"open-loop NN replay of {d.get('replay_of')} (run {d.get('source_run_id')}, "
+                f"{d.get('source_plant_model')}), {nn_label(rec.nn_config_dict)}")
+    ctrl = (rec.controller or {}).get('kind', 'unknown controller')
+    return (f'{rec.plant_model}, {scenario_label(rec)}, {ctrl} controller, '
+            f'{nn_label(rec.nn_config_dict)}')
+
+
+def spinstand_metrics(trace, sc) -> dict:
+    """Position error e = y - d of a spin-stand run, and what its demand measures.
+
+    Always ``error_rms_um``, ``error_3sigma_um`` (about the mean), ``error_max_abs_um`` and
+    ``steps``. Sine: ``error_rejection_db`` = 20 log10(|E| / A), E the first harmonic of e
+    (:func:`hdd_sim.spinstand.measure.first_harmonic`) over the whole periods in the second
+    half of the run (from rest, the first half is the transient; NaN if no whole period
+    fits), and that window. Step: the step metrics of :func:`hdd_common.metrics.step_metrics`.
+    (The same as ``run_graph.py --spinstand`` prints.)
+    """
+    from hdd_common.metrics import step_metrics
+    from hdd_sim.spinstand.measure import error_rejection_db, first_harmonic, sigma3
+
+    e = trace.y - trace.d
+    n = e.size
+    out: dict = {'steps': n, 'error_rms_um': float(np.sqrt(np.mean(e * e))),
+                 'error_3sigma_um': sigma3(e), 'error_max_abs_um': float(np.max(np.abs(e)))}
+    if sc.demand == 'sine':
+        period = 1.0 / (sc.frequency_hz * sc.ts_s)  # samples per period
+        m = math.floor((n - n // 2) / period)
+        if m >= 1:
+            size = round(m * period)
+            k0 = n - size
+            er = error_rejection_db(first_harmonic(e[k0:], sc.frequency_hz, sc.ts_s, k0),
+                                    sc.amplitude_um)
+            out.update(error_rejection_db=float(er), error_rejection_window=[k0, n],
+                       error_rejection_periods=m)
+        else:
+            out.update(error_rejection_db=math.nan, error_rejection_window=None,
+                       error_rejection_periods=0)
+    elif sc.demand == 'step':
+        out.update(step_metrics(trace.t, trace.y, sc.amplitude_um,
+                                round(sc.step_time_s / sc.ts_s) * sc.ts_s))
+    return out
+
+
+def open_loop_metrics(rec: hbag.RecordedRun) -> dict:
+    """What an open-loop NN replay is: samples, and max |u_NL - recorded u_NL| and max
+    |f_hat - recorded f_hat| against the source bag (read again if it is still there, else
+    the values the drive stored, ``compared: 'stored'``)."""
+    from hdd_sim.replay import compare_with_source
+
+    d = rec.scenario_dict
+    extra = rec.run.get('extra') or {}
+    src_path = Path(d.get('replay_of') or extra.get('replay_of') or '')
+    out = {'steps': int(rec.run.get('samples', 0)), 'source_bag': str(src_path),
+           'source_run_id': d.get('source_run_id')}
+    du, dfh, how = extra.get('max_abs_du_v'), extra.get('max_abs_dfhat_v'), 'stored'
+    if (src_path / 'metadata.yaml').is_file():
+        src = hbag.read_bag(src_path, topics=[tp.U_NN.name, tp.NN_STATE.name])
+        if src.run_id == d.get('source_run_id'):
+            tr = rec.trace
+            du, dfh = compare_with_source(src, tr.u_nn, tr.f_hat)
+            how = 'source bag'
+    out.update(max_abs_du_v=du, max_abs_dfhat_v=dfh, compared=how)
+    return out
+
+
 def bag_metrics(rec: hbag.RecordedRun) -> dict:
-    """Step metrics of a recorded run plus where they come from.
+    """Metrics of a recorded run (what they are depends on the run, see the module notes)
+    plus where they come from.
 
     Returns
     -------
     dict
+        ``kind`` (``'step'``, ``'spinstand'`` or ``'open_loop'``); for a Section 5 run
         :func:`hdd_sim.loop.trace_metrics` (``settling_time_s``, ``overshoot``,
-        ``steady_state_error_um``, ``steps``) and ``bag``, ``case``, ``status`` and the
-        scenario fields.
+        ``steady_state_error_um``, ``steps``); for a spin-stand run
+        :func:`spinstand_metrics`; for an open-loop replay :func:`open_loop_metrics`; and
+        ``bag``, ``label``, ``run_id``, ``plant_model``, ``case``, ``status``, ``controller``
+        (kind), the ``scenario`` and ``nn_config``; for Section 5 runs the scenario fields
+        too.
+
+    Raises
+    ------
+    AnalysisError
+        See :func:`check_analysable`.
     """
     from hdd_sim.loop import trace_metrics
 
+    check_analysable(rec)
     sc = rec.scenario
-    m = trace_metrics(rec.trace, sc)
-    m.update(bag=str(rec.path), case=case_of(sc), status=rec.run.get('status', 'unknown'),
-             amplitude_um=sc.amplitude_um, disturbance=sc.disturbance, nn=sc.nn,
-             duration_s=sc.duration_s, ts_s=sc.ts_s, step_time_s=sc.step_time_s)
-    if rec.nn_config_dict is not None:
-        m['nn_config'] = rec.nn_config_dict
+    if rec.open_loop:
+        m = open_loop_metrics(rec)
+        m['kind'] = 'open_loop'
+    elif rec.plant_model == 'spinstand':
+        m = spinstand_metrics(rec.trace, sc)
+        m['kind'] = 'spinstand'
+    else:
+        m = trace_metrics(rec.trace, sc)
+        m['kind'] = 'step'
+        m.update(amplitude_um=sc.amplitude_um, disturbance=sc.disturbance, nn=sc.nn,
+                 duration_s=sc.duration_s, ts_s=sc.ts_s, step_time_s=sc.step_time_s)
+    m.update(bag=str(rec.path), label=run_label(rec), run_id=rec.run_id,
+             plant_model=rec.plant_model, case=case_of(sc),
+             status=rec.run.get('status', 'unknown'),
+             controller=(rec.controller or {}).get('kind'), scenario=rec.scenario_dict,
+             nn_config=rec.nn_config_dict)
     return m
 
 
-def is_open_loop(rec: hbag.RecordedRun) -> bool:
-    """Whether a bag is an open-loop NN replay (``replay.py --drive nn``): its y is the
-    recorded one, not a response to its own u_NL."""
-    return bool((rec.run.get('extra') or {}).get('drive'))
+def _figure_runs(runs: Iterable[hbag.RecordedRun]) -> list[hbag.RecordedRun]:
+    """The runs Figs. 3/4 show: Section 5 runs and open-loop replays of them."""
+    return [r for r in runs if isinstance(r.scenario, StepScenario)]
 
 
 def _by_amplitude(runs: Iterable[hbag.RecordedRun]) -> dict[float, list[hbag.RecordedRun]]:
@@ -177,7 +333,8 @@ def plot_step_figure(runs: Sequence[hbag.RecordedRun], path: str | Path,
 
 def plot_bags(runs: Sequence[hbag.RecordedRun], out_dir: str | Path,
               window_ms: float | None = 10.0) -> dict[float, str]:
-    """One :func:`plot_step_figure` per step height into ``out_dir``.
+    """One :func:`plot_step_figure` per step height into ``out_dir`` (Section 5 runs and
+    open-loop replays of them; spin-stand runs are left out).
 
     Returns
     -------
@@ -187,7 +344,7 @@ def plot_bags(runs: Sequence[hbag.RecordedRun], out_dir: str | Path,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = {}
-    for a, group in _by_amplitude(runs).items():
+    for a, group in _by_amplitude(_figure_runs(runs)).items():
         name = f'step_{a:g}um.png'
         plot_step_figure(group, out / name, window_ms)
         names[a] = name
@@ -295,24 +452,30 @@ def bag_runner(run_graph: Callable[[StepScenario, Path], object], bag_dir: str |
     return runner
 
 
-def run_recorded(scenario: StepScenario, bag_path: str | Path, *, nn_config=None,
-                 recorder_timeout_s: float | None = None, **graph_kw):
+def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
+                 recorder_timeout_s: float | None = None, run_id: str | None = None,
+                 **graph_kw):
     """Run one scenario through the ROS graph with the recorder writing ``bag_path``.
 
     The plant waits for the recorder (``wait_for_recorder``), so the bag holds every sample.
+    The recorder joins the run by its id and records what the nodes announce; the scenario
+    (and ``nn_config``) are passed to it as expectations, so an orchestration mistake ends
+    the run before step 0 instead of recording another run than intended.
 
     Parameters
     ----------
-    scenario : StepScenario
+    scenario : StepScenario or SpinStandScenario
         The run.
     bag_path : path-like
         New bag directory (refused with :class:`hdd_sim.bag.BagPathError` if it exists,
         before any process starts).
     nn_config : RbfConfig, optional
-        The NN configuration to record if the NN node runs anything but
-        ``named_config(scenario.nn)``.
+        The NN configuration the NN node must announce, if not ``named_config(scenario.nn)``
+        (the NN node itself is configured by :func:`hdd_sim.graph.run_scenario`).
     recorder_timeout_s : float, optional
         The recorder's own give-up time (default the node's, 30 s).
+    run_id : str, optional
+        The run's id (default a fresh one), given to every node and the recorder.
     **graph_kw
         Passed to :func:`hdd_sim.graph.run_scenario` (``timeout_s``, ``log_dir``, ...).
 
@@ -326,13 +489,16 @@ def run_recorded(scenario: StepScenario, bag_path: str | Path, *, nn_config=None
     hdd_sim.graph.GraphError
         If any process failed (the bag is finalised all the same).
     """
+    from hdd_common.describe import new_run_id
     from hdd_sim.graph import run_scenario
     from hdd_sim.recorder_node import recorder_command
 
     path = hbag.check_new_bag_path(bag_path)
-    rec = recorder_command(path, scenario, nn_config, timeout_s=recorder_timeout_s)
+    run_id = run_id or new_run_id()
+    rec = recorder_command(path, scenario, nn_config, run_id=run_id,
+                           timeout_s=recorder_timeout_s)
     return run_scenario(scenario, extra=[('recorder', rec)], wait_for_recorder=True,
-                        **graph_kw)
+                        run_id=run_id, **graph_kw)
 
 
 def graph_bag_runner(bag_dir: str | Path, **graph_kw):
@@ -412,17 +578,36 @@ def bag_name(scenario: StepScenario) -> str:
 # --------------------------------------------------------------------------------------------
 
 def _line(m: dict) -> str:
+    """One line of :func:`bag_metrics`: the label, then what was measured."""
     from hdd_sim.cli import format_metrics
-    return (f'{m["bag"]}: {m["amplitude_um"]:g} um, {m["case"]} ({m["disturbance"]}, '
-            f'nn={m["nn"]}, {m["status"]}): {format_metrics(m)}')
+
+    head = f'{m["bag"]}: {m["label"]} [{m["status"]}]'
+    if m['kind'] == 'open_loop':
+        du, dfh = m['max_abs_du_v'], m['max_abs_dfhat_v']
+        cmp = ('no NN in the source run' if du is None else
+               f'max |u_NL - recorded u_NL| = {du:.3g} V, max |f_hat - recorded f_hat| = '
+               f'{dfh:.3g} V ({m["compared"]})')
+        return f'{head}: open loop, {m["steps"]} samples, {cmp}'
+    if m['kind'] == 'spinstand':
+        parts = [f"error rms {m['error_rms_um'] * 1e3:.2f} nm, 3 sigma "
+                 f"{m['error_3sigma_um'] * 1e3:.2f} nm"]
+        if m.get('error_rejection_periods'):
+            parts.append(f"error rejection {m['error_rejection_db']:.2f} dB (last "
+                         f"{m['error_rejection_periods']} periods)")
+        if 'settling_time_s' in m:
+            parts.append(format_metrics(m).rsplit(', ', 1)[0])
+        return f'{head}: ' + ', '.join(parts) + f", {m['steps']} samples"
+    return f'{head}: {format_metrics(m)}'
 
 
 def main(argv: list[str] | None = None) -> int:
     """``analyze.py BAG... [--json PATH] [--plot DIR]``; returns the exit code."""
     from hdd_sim.cli import OneLineParser
 
-    p = OneLineParser(prog='analyze.py', description='Step metrics and Figs. 3-4 analogues '
-                      'from rosbag2 MCAP bags of servo runs.')
+    p = OneLineParser(prog='analyze.py', description='Metrics (step metrics, spin-stand error '
+                      'rejection, open-loop replay comparison) and Figs. 3-4 analogues from '
+                      'rosbag2 MCAP bags of servo runs, each run labelled from its '
+                      'announcements.')
     p.add_argument('bags', nargs='+', type=Path, metavar='BAG', help='bag directories')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the metrics as JSON')
     p.add_argument('--plot', type=Path, metavar='DIR',
@@ -441,8 +626,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f'--window must be a non-negative number of ms, got {args.window!r}')
     try:
         runs, metrics = analyze(args.bags, args.reader)
-    except (ValueError, KeyError) as exc:
+    except AnalysisError as exc:
         sys.stderr.write(f'analyze.py: error: {exc}\n')
+        return 1
+    except (ValueError, KeyError) as exc:
+        sys.stderr.write(f'analyze.py: error: {" ".join(str(exc).split())}\n')
         return 1
     for m in metrics:
         print(_line(m))
@@ -452,6 +640,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(metrics, indent=2, allow_nan=True) + '\n')
     if args.plot is not None:
+        for r in (r for r in runs if not isinstance(r.scenario, StepScenario)):
+            print(f'{r.path}: not drawn (Figs. 3/4 show Section 5 steps)', file=sys.stderr)
         names = plot_bags(runs, args.plot, args.window or None)
         for a, n in names.items():
             print(f'figure: {args.plot / n} ({a:g} um)')

@@ -4,26 +4,39 @@ A bag of this project is a rosbag2 directory ``PATH/`` holding ``metadata.yaml``
 ``PATH.mcap`` (profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``, channel
 metadata ``offered_qos_profiles``, the ``rosbag2`` metadata record, message indexes and
 statistics), written by :class:`rosbags.rosbag2.Writer` so that ``ros2 bag info`` and
-``ros2 bag play`` accept it.
+``ros2 bag play`` accept it. The messages are the graph's own ``hdd_interfaces`` types; each
+channel's schema is the type's ``.msg`` text (:func:`hdd_common.wire.msg_definitions`) followed
+by the definitions it depends on (``std_msgs/Header``, ``builtin_interfaces/Time``), so rosbags'
+``AnyReader`` and ``mcap_ros2`` decode a bag without anything registered.
 
 The run's configuration lives in the bag metadata, ``custom_data`` of ``metadata.yaml`` (the
-same YAML is embedded in the MCAP ``rosbag2`` metadata record), as JSON strings:
+same YAML is embedded in the MCAP ``rosbag2`` metadata record), every value a JSON text, and it
+is taken from what the run's nodes announced (``hdd_interfaces/msg/*Description``, see
+:mod:`hdd_common.describe`), never from a recorder's parameters:
 
 ``hdd_servo.format``
     :data:`BAG_FORMAT`.
+``hdd_servo.run_id``
+    The run id the plant announced.
 ``hdd_servo.scenario``
-    The :class:`~hdd_common.scenario.StepScenario` fields.
+    The scenario dataclass's fields (``StepScenario`` or ``SpinStandScenario``) with
+    ``plant_model`` and ``nn`` = the NN's configuration name (``'off'`` without the NN).
+``hdd_servo.plant``
+    ``model`` and ``params`` (every field of the plant's parameter dataclass).
+``hdd_servo.controller``
+    The controller's description: ``kind``, ``ts_s``, the PID gains, ``sos``.
 ``hdd_servo.nn_config``
     The :class:`hdd_nn.rbf.RbfConfig` fields (``null`` when the add-on is off).
 ``hdd_servo.run``
     How the recording ended: ``status`` (one of :data:`RUN_STATUSES`), ``samples`` (samples
     whose every per-sample message is in the bag), ``expected_samples``, ``topics`` (the
-    per-sample topics the run produces), the ``recorder`` and free-form ``extra``.
+    per-sample topics the run produces), ``counts``, per topic the messages ``ignored``,
+    ``foreign`` and ``malformed`` (never written), the ``recorder`` and free-form ``extra``.
 
-Log time of every message is the simulated time of its sample: ``header.stamp`` for the
-``JointState`` topics, the ``clock`` field for ``/clock``, t_{n-1} for the run end. Nothing here
-imports rclpy; the recorder node feeds raw CDR bytes from its subscriptions to
-:class:`RunBagWriter`.
+Log time of every message is the simulated time of its sample: ``header.stamp`` (t_{n-1} for
+the run end, 0 for the descriptions), the ``clock`` field for ``/clock``. Nothing here imports
+rclpy; the recorder node feeds the serialized bytes of its subscriptions to
+:class:`RunBagWriter`, which reads stamps with :mod:`hdd_common.wire`, the graph's one codec.
 """
 
 from __future__ import annotations
@@ -31,7 +44,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,28 +52,51 @@ from typing import Any
 import numpy as np
 
 from hdd_common import topics as tp
+from hdd_common import wire
+from hdd_common.describe import (
+    RunDescription,
+    config_to_json,
+    controller_description,
+    nn_description,
+    plant_description,
+    run_description,
+    to_jsonable,
+)
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns
 
-BAG_FORMAT = 'hdd_servo/1'
+BAG_FORMAT = 'hdd_servo/2'
 KEY_FORMAT = 'hdd_servo.format'
+KEY_RUN_ID = 'hdd_servo.run_id'
 KEY_SCENARIO = 'hdd_servo.scenario'
+KEY_PLANT = 'hdd_servo.plant'
+KEY_CONTROLLER = 'hdd_servo.controller'
 KEY_NN_CONFIG = 'hdd_servo.nn_config'
 KEY_RUN = 'hdd_servo.run'
 
 RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'error')
 """``complete``: the run end arrived and every sample is in the bag; ``interrupted``: SIGINT or
 SIGTERM; ``timeout``: nothing arrived for the recorder's timeout; ``plant_lost``: the plant's
-publisher vanished; ``error``: the recorder itself failed (the bag is still finalised)."""
+publisher vanished; ``error``: the recording (or a replay drive) failed; the bag is still
+finalised, and the analysis refuses it."""
 
-HELLO_FRAME_ID = 'hello'
-"""``header.frame_id`` of the start-handshake probes and answers; never recorded."""
+PLANT_MODELS = ('peng', 'spinstand', 'replay')
+"""``plant_model`` of a bag's run: the two plants, and ``replay`` for an open-loop NN drive
+(``replay.py --drive nn``), whose y is another run's."""
+
+COUNT_KINDS = ('ignored', 'foreign', 'malformed')
 
 TOPICS_BY_NAME = {t.name: t for t in tp.ALL_TOPICS}
+TYPES = {t.type for t in tp.ALL_TOPICS}
 
 
 class BagPathError(ValueError):
     """A bag path that must not be written (it exists already, or its parent is missing)."""
+
+
+class SampleOrderError(ValueError):
+    """A per-sample message that is not the next sample of its topic (stale, repeated,
+    skipped or beyond the run): it is not written."""
 
 
 def check_new_bag_path(path: str | Path) -> Path:
@@ -91,19 +126,41 @@ def per_sample_topics(nn: bool) -> tuple[tp.Topic, ...]:
 
 
 # --------------------------------------------------------------------------------------------
-# typestore and QoS
+# typestore, schemas and QoS
 # --------------------------------------------------------------------------------------------
 
 _TYPESTORE = None
+_SEPARATOR = '=' * 80 + '\n'
 
 
 def typestore():
-    """The rosbags Jazzy typestore (created once)."""
+    """The rosbags Jazzy typestore with the ``hdd_interfaces`` messages registered (from
+    :func:`hdd_common.wire.msg_definitions`; created once)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+        store = get_typestore(Stores.ROS2_JAZZY)
+        types: dict = {}
+        for name, text in wire.msg_definitions().items():
+            types.update(get_types_from_msg(text, name))
+        store.register(types)
+        _TYPESTORE = store
     return _TYPESTORE
+
+
+def msgdef(ros_type: str) -> tuple[str, str]:
+    """``(ros2msg schema text, RIHS01 hash)`` of a type as written into the bag.
+
+    The schema is the type's own ``.msg`` text, comments included, followed by the
+    definitions it uses in rosbags' (and rosbag2's) concatenated form.
+    """
+    store = typestore()
+    text, _ = store.generate_msgdef(ros_type, ros_version=2)
+    own = wire.msg_definitions().get(ros_type)
+    if own is not None:
+        head, sep, rest = text.partition(_SEPARATOR)
+        text = own.rstrip('\n') + '\n' + (sep + rest if sep else '')
+    return text, store.hash_rihs01(ros_type)
 
 
 def bag_qos(*, reliable: bool = True, transient_local: bool = False,
@@ -170,87 +227,49 @@ def qos_from_rclpy(profile):
 
 
 def default_offered_qos(topic: tp.Topic):
-    """The QoS the graph's publishers offer on ``topic`` (reliable keep-last; the run end is
-    transient local), used when the live publisher's QoS is not known."""
-    return bag_qos(transient_local=topic is tp.RUN_END,
-                   depth=1 if topic is tp.RUN_END else tp.LOCKSTEP_QOS_DEPTH)
-
-
-# --------------------------------------------------------------------------------------------
-# raw CDR peeking (no deserialisation on the recorder's hot path)
-# --------------------------------------------------------------------------------------------
-
-def _endian(data: bytes | memoryview) -> str:
-    if len(data) < 4 or data[0] != 0:
-        raise ValueError(f'not a plain CDR message (header {bytes(data[:4])!r})')
-    return '<' if data[1] & 1 else '>'
-
-
-def cdr_time_ns(data: bytes | memoryview) -> int:
-    """Nanoseconds of the ``builtin_interfaces/Time`` leading a CDR message.
-
-    That is ``header.stamp`` of a ``std_msgs/Header``-first message (``JointState``) and the
-    ``clock`` field of ``rosgraph_msgs/Clock``.
-    """
-    sec, nsec = struct.unpack_from(_endian(data) + 'iI', data, 4)
-    return sec * NS_PER_S + nsec
-
-
-def cdr_frame_id(data: bytes | memoryview) -> str:
-    """``header.frame_id`` of a CDR message that starts with a ``std_msgs/Header``."""
-    e = _endian(data)
-    (n,) = struct.unpack_from(e + 'I', data, 12)
-    if n == 0:
-        return ''
-    return bytes(data[16:16 + n - 1]).decode('utf-8', errors='replace')
-
-
-def cdr_uint64(data: bytes | memoryview) -> int:
-    """Value of a ``std_msgs/UInt64`` CDR message."""
-    return struct.unpack_from(_endian(data) + 'Q', data, 4)[0]
-
-
-def joint_state_cdr(t_ns: int, frame_id: str = '') -> bytes:
-    """CDR (little endian) of an empty ``sensor_msgs/JointState`` stamped ``t_ns``.
-
-    The recorder's acknowledgements and handshake answers; built directly so the hot path
-    serialises nothing.
-    """
-    sec, nsec = divmod(int(t_ns), NS_PER_S)
-    fid = frame_id.encode('utf-8') + b'\0'
-    pad = b'\0' * (-len(fid) % 4)
-    return (b'\x00\x01\x00\x00' + struct.pack('<iII', sec, nsec, len(fid)) + fid + pad
-            + struct.pack('<IIII', 0, 0, 0, 0))
+    """The QoS the graph's publishers offer on ``topic`` (reliable keep-last; the run end
+    and the descriptions transient local depth 1), used when the live QoS is not known."""
+    latched = topic in tp.LATCHED_TOPICS
+    return bag_qos(transient_local=latched, depth=1 if latched else tp.LOCKSTEP_QOS_DEPTH)
 
 
 # --------------------------------------------------------------------------------------------
 # configuration <-> JSON
 # --------------------------------------------------------------------------------------------
 
-def to_jsonable(v: Any) -> Any:
-    """Dataclasses, tuples and numpy values as plain JSON-able dicts, lists and scalars."""
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: to_jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, dict):
-        return {str(k): to_jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [to_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
+def scenario_dict(scenario: Any, plant_model: str | None = None) -> dict:
+    """The ``hdd_servo.scenario`` dict of a scenario object: its fields and ``plant_model``
+    (``'spinstand'`` for a ``SpinStandScenario``, else ``'peng'``, unless given)."""
+    d = to_jsonable(scenario)
+    if plant_model is None:
+        from hdd_plant.spinstand import SpinStandScenario
+        plant_model = 'spinstand' if isinstance(scenario, SpinStandScenario) else 'peng'
+    d['plant_model'] = plant_model
+    return d
 
 
-def config_to_json(obj: Any) -> str:
-    """JSON text of a dataclass/dict configuration (floats round-trip exactly)."""
-    return json.dumps(to_jsonable(obj), sort_keys=True, allow_nan=True)
+def scenario_from_dict(d: dict | None):
+    """The scenario object of a ``hdd_servo.scenario`` dict (unknown keys ignored).
 
-
-def scenario_from_dict(d: dict) -> StepScenario:
-    """The :class:`StepScenario` of a ``hdd_servo.scenario`` dict (unknown keys ignored)."""
-    names = {f.name for f in dataclasses.fields(StepScenario)}
-    return StepScenario(**{k: v for k, v in d.items() if k in names})
+    ``plant_model`` ``'spinstand'`` gives a :class:`hdd_plant.spinstand.SpinStandScenario`,
+    ``'peng'`` (or no ``plant_model``, a bag of format 1) a :class:`StepScenario`; for a
+    replay (``'replay'``) the class of ``source_plant_model``. None stays None (a bag of a
+    recorder that never joined a run).
+    """
+    if d is None:
+        return None
+    model = d.get('plant_model', 'peng')
+    if model == 'replay':
+        model = d.get('source_plant_model', 'peng')
+    if model == 'spinstand':
+        from hdd_plant.spinstand import SpinStandScenario
+        cls = SpinStandScenario
+    elif model == 'peng':
+        cls = StepScenario
+    else:
+        raise ValueError(f'unknown plant_model {model!r} in {KEY_SCENARIO}')
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in d.items() if k in names})
 
 
 def nn_config_from_dict(d: dict | None):
@@ -266,6 +285,48 @@ def nn_config_from_dict(d: dict | None):
     return RbfConfig(**kw)
 
 
+def bag_scenario(desc: RunDescription) -> dict:
+    """``hdd_servo.scenario`` of an announced run: the plant's scenario fields, its
+    ``plant_model``, and ``nn`` = the NN's configuration name (``'off'`` without it)."""
+    d = dict(desc.scenario)
+    d['nn'] = (desc.nn_config.get('name') or 'custom') if desc.nn_config is not None else 'off'
+    d['plant_model'] = desc.plant_model
+    return d
+
+
+# --------------------------------------------------------------------------------------------
+# frames
+# --------------------------------------------------------------------------------------------
+
+def decode(topic_name: str, data: bytes | memoryview):
+    """The :mod:`hdd_common.wire` frame of a serialized message of a graph topic.
+
+    Raises
+    ------
+    hdd_common.wire.WireError
+        ``data`` is not a well-formed message of the topic's type.
+    KeyError
+        Not a topic of the graph.
+    """
+    return wire.codec(TOPICS_BY_NAME[topic_name].type).decode(data)
+
+
+def frame_time_ns(f) -> int:
+    """Stamp of a wire frame (``header.stamp``; ``clock`` for ``/clock``), ns."""
+    return int(f.sec) * NS_PER_S + int(f.nanosec)
+
+
+def _msg_time_ns(m) -> int:
+    """Stamp of a decoded message: a reader's object or a wire frame."""
+    st = m.header.stamp if hasattr(m, 'header') else m.clock if hasattr(m, 'clock') else m
+    return int(st.sec) * NS_PER_S + int(st.nanosec)
+
+
+def _frame_id(m) -> str:
+    h = getattr(m, 'header', None)
+    return h.frame_id if h is not None else getattr(m, 'frame_id', '')
+
+
 # --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
@@ -277,15 +338,22 @@ class RunBagWriter:
     ----------
     path : path-like
         Bag directory to create (must not exist, see :func:`check_new_bag_path`).
-    scenario : StepScenario
-        The run's scenario; gives t_k <-> k and the expected number of samples.
-    nn_config : RbfConfig or dict, optional
-        The NN add-on's configuration (None: the add-on is off).
+    description : RunDescription, optional
+        The run as its nodes announced it (:func:`hdd_common.describe.run_description`):
+        gives t_k <-> k, the expected number of samples and the metadata. None: a bag of no
+        run (a recorder that never joined one); every ``hdd_servo`` record is then ``null``.
     expected_topics : sequence of Topic, optional
         Per-sample topics of the run; a sample is complete once each has delivered its
-        message (default :func:`per_sample_topics` of whether ``nn_config`` is given).
+        message (default :func:`per_sample_topics` of ``description.use_nn``).
     recorder : str
         Who writes the bag (stored in ``hdd_servo.run``).
+
+    Attributes
+    ----------
+    ignored, foreign, malformed : dict of str to int
+        Per topic, messages the writer's user did not write (stale, out of order or
+        duplicated; from another publisher; undecodable or non-finite); stored in
+        ``hdd_servo.run``.
 
     Notes
     -----
@@ -295,15 +363,20 @@ class RunBagWriter:
     a recorder killed with SIGKILL leaves an unfinalised file (every other stop finalises).
     """
 
-    def __init__(self, path: str | Path, scenario: StepScenario, nn_config: Any = None, *,
+    def __init__(self, path: str | Path, description: RunDescription | None = None, *,
                  expected_topics: Sequence[tp.Topic] | None = None,
                  recorder: str = 'hdd_sim.bag') -> None:
+        if description is not None and not isinstance(description, RunDescription):
+            raise TypeError('description must be a hdd_common.describe.RunDescription (see '
+                            f'describe_run), got {type(description).__name__}')
         self.path = check_new_bag_path(path)
-        self.scenario = scenario
-        self.nn_config = nn_config
+        self.description = description
+        nn = bool(description and description.use_nn)
         self.expected = tuple(expected_topics if expected_topics is not None
-                              else per_sample_topics(nn_config is not None))
+                              else per_sample_topics(nn) if description is not None else ())
         self._expected_names = frozenset(t.name for t in self.expected)
+        self.ts_s = description.ts_s if description is not None else math.nan
+        self.n_samples = description.n_samples if description is not None else 0
         self.recorder = recorder
         self.extra: dict[str, Any] = {}
         self._writer = None
@@ -313,6 +386,9 @@ class RunBagWriter:
         self.complete_samples = 0
         self.run_end_samples: int | None = None
         self.counts: dict[str, int] = {}
+        self.ignored: dict[str, int] = {}
+        self.foreign: dict[str, int] = {}
+        self.malformed: dict[str, int] = {}
         self.closed = False
 
     # -- lifecycle --------------------------------------------------------------------------
@@ -342,6 +418,27 @@ class RunBagWriter:
             return 'complete'
         return 'interrupted'
 
+    def count(self, kind: str, topic_name: str, n: int = 1) -> None:
+        """Count a message that was not written (``kind`` one of :data:`COUNT_KINDS`)."""
+        d = getattr(self, kind)
+        d[topic_name] = d.get(topic_name, 0) + n
+
+    def run_record(self, status: str) -> dict:
+        """The ``hdd_servo.run`` record for ``status``."""
+        return {
+            'status': status,
+            'samples': self.complete_samples,
+            'expected_samples': self.n_samples,
+            'run_end_samples': self.run_end_samples,
+            'topics': [t.name for t in self.expected],
+            'counts': self.counts,
+            'ignored': self.ignored,
+            'foreign': self.foreign,
+            'malformed': self.malformed,
+            'recorder': self.recorder,
+            'extra': self.extra,
+        }
+
     def close(self, status: str | None = None) -> None:
         """Finalise the bag: record the configuration and how the run ended, write the MCAP
         summary and ``metadata.yaml``. Idempotent.
@@ -357,19 +454,15 @@ class RunBagWriter:
         if status not in RUN_STATUSES:
             raise ValueError(f'status must be one of {", ".join(RUN_STATUSES)}, got {status!r}')
         w = self._writer
+        d = self.description
         w.set_custom_data(KEY_FORMAT, BAG_FORMAT)
-        w.set_custom_data(KEY_SCENARIO, config_to_json(self.scenario))
-        w.set_custom_data(KEY_NN_CONFIG, config_to_json(self.nn_config))
-        w.set_custom_data(KEY_RUN, config_to_json({
-            'status': status,
-            'samples': self.complete_samples,
-            'expected_samples': self.scenario.n_steps,
-            'run_end_samples': self.run_end_samples,
-            'topics': [t.name for t in self.expected],
-            'counts': self.counts,
-            'recorder': self.recorder,
-            'extra': self.extra,
-        }))
+        w.set_custom_data(KEY_RUN_ID, json.dumps(d.run_id if d else None))
+        w.set_custom_data(KEY_SCENARIO, config_to_json(bag_scenario(d) if d else None))
+        w.set_custom_data(KEY_PLANT, config_to_json(
+            {'model': d.plant_model, 'params': d.plant_params} if d else None))
+        w.set_custom_data(KEY_CONTROLLER, config_to_json(d.controller if d else None))
+        w.set_custom_data(KEY_NN_CONFIG, config_to_json(d.nn_config if d else None))
+        w.set_custom_data(KEY_RUN, config_to_json(self.run_record(status)))
         self.closed = True
         w.close()
 
@@ -388,62 +481,79 @@ class RunBagWriter:
         if topic.name in self._conns:
             return
         qos = list(qos) or [default_offered_qos(topic)]
+        text, rihs01 = msgdef(topic.type)
         self._conns[topic.name] = self._writer.add_connection(
-            topic.name, topic.type, typestore=typestore(), offered_qos_profiles=qos)
+            topic.name, topic.type, msgdef=text, rihs01=rihs01, offered_qos_profiles=qos)
         self.counts.setdefault(topic.name, 0)
 
     # -- writing ----------------------------------------------------------------------------
-    def log_time_ns(self, topic_name: str, data: bytes | memoryview) -> int:
-        """Log time of a message: its sample's simulated time (see the module notes)."""
-        if topic_name == tp.RUN_END.name:
-            n = cdr_uint64(data)
-            return step_to_ns(max(n - 1, 0), self.scenario.ts_s)
-        return cdr_time_ns(data)
+    def sample_of(self, topic_name: str, frame) -> int | None:
+        """Sample index of a per-sample frame of this run (None for other topics)."""
+        if topic_name not in self._expected_names:
+            return None
+        return ns_to_step(frame_time_ns(frame), self.ts_s)
 
-    def write_raw(self, topic_name: str, data: bytes | memoryview) -> list[int]:
-        """Write one serialised (CDR) message of the run.
+    def accepts(self, topic_name: str, frame) -> bool:
+        """Whether a per-sample frame is the next sample of its topic (other topics: True)."""
+        k = self.sample_of(topic_name, frame)
+        return k is None or (k == self._next_k.get(topic_name, 0) and k < self.n_samples
+                             and frame_time_ns(frame) == step_to_ns(k, self.ts_s))
+
+    def write_raw(self, topic_name: str, data: bytes | memoryview, frame=None) -> list[int]:
+        """Write one serialized (CDR) message of the run.
 
         Parameters
         ----------
         topic_name : str
             One of the graph's topics (:data:`hdd_common.topics.ALL_TOPICS`).
         data : bytes
-            The message as CDR, encapsulation header included (what ``raw=True``
-            subscriptions deliver).
+            The message as CDR, encapsulation header included (what raw subscriptions
+            deliver).
+        frame : tuple, optional
+            ``data`` decoded by :mod:`hdd_common.wire` (decoded here if not given).
 
         Returns
         -------
         list of int
             Sample indices that became complete with this message, in increasing order;
-            empty for handshake probes (``frame_id == 'hello'``), which are not written.
+            empty for handshake messages (``frame_id 'hello/<run id>'``), which are not
+            written.
 
         Raises
         ------
         ValueError
-            For an unknown topic, or a per-sample message out of sample order (a repeated or
-            skipped sample): nothing may be lost or duplicated.
+            An unknown topic, or a ``frame_id`` that is neither empty nor a hello.
+        hdd_common.wire.WireError
+            ``data`` does not decode.
+        SampleOrderError
+            A per-sample message that is not the next sample of its topic (a repeated,
+            stale or skipped sample, a stamp off the sample grid, or one beyond the run):
+            nothing may be lost or duplicated. It is not written.
         """
         if topic_name not in TOPICS_BY_NAME:
             raise ValueError(f'not a topic of the graph: {topic_name!r}')
-        topic = TOPICS_BY_NAME[topic_name]
-        if topic.type == 'sensor_msgs/msg/JointState' and cdr_frame_id(data) == HELLO_FRAME_ID:
-            return []
-        t_ns = self.log_time_ns(topic_name, data)
-        per_sample = topic_name in self._expected_names
-        if per_sample:
-            k = ns_to_step(t_ns, self.scenario.ts_s)
+        if frame is None:
+            frame = decode(topic_name, data)
+        fid = getattr(frame, 'frame_id', '')
+        if fid:
+            if wire.hello_run_id(fid) is not None:
+                return []
+            raise ValueError(f'{topic_name}: unknown frame_id {fid!r}')
+        t_ns = frame_time_ns(frame)
+        k = self.sample_of(topic_name, frame)
+        if k is not None:
             want = self._next_k.get(topic_name, 0)
-            if k != want:
-                raise ValueError(f'{topic_name}: got sample {k} (t = {t_ns} ns), expected '
-                                 f'sample {want}')
+            if k != want or k >= self.n_samples or t_ns != step_to_ns(k, self.ts_s):
+                raise SampleOrderError(f'{topic_name}: got sample {k} (t = {t_ns} ns), '
+                                       f'expected sample {want} of {self.n_samples}')
             self._next_k[topic_name] = k + 1
         if topic_name not in self._conns:
-            self.add_topic(topic)
+            self.add_topic(topic_name)
         self._writer.write(self._conns[topic_name], t_ns, bytes(data))
         self.counts[topic_name] = self.counts.get(topic_name, 0) + 1
         if topic_name == tp.RUN_END.name:
-            self.run_end_samples = cdr_uint64(data)
-        if not per_sample:
+            self.run_end_samples = int(frame.samples)
+        if k is None:
             return []
         seen = self._seen.setdefault(k, set())
         seen.add(topic_name)
@@ -455,31 +565,87 @@ class RunBagWriter:
             self.complete_samples += 1
         return done
 
-    def write_message(self, topic_name: str, msg: Any) -> list[int]:
-        """Serialise a rosbags message object with the Jazzy typestore and :meth:`write_raw`."""
-        topic = TOPICS_BY_NAME[topic_name]
-        return self.write_raw(topic_name, typestore().serialize_cdr(msg, topic.type))
+    def write_values(self, topic_name: str, sec: int, nanosec: int, *values: Any) -> list[int]:
+        """Encode a message with :mod:`hdd_common.wire` and :meth:`write_raw` it."""
+        c = wire.codec(TOPICS_BY_NAME[topic_name].type)
+        return self.write_raw(topic_name, c.encode(sec, nanosec, *values))
 
 
-def _joint_state(k: int, ts_s: float, names: Sequence[str], position=(), velocity=(),
-                 effort=()):
-    store = typestore()
-    js = store.types['sensor_msgs/msg/JointState']
-    hdr = store.types['std_msgs/msg/Header']
-    tm = store.types['builtin_interfaces/msg/Time']
-    sec, nsec = divmod(step_to_ns(k, ts_s), NS_PER_S)
-    return js(header=hdr(stamp=tm(sec=sec, nanosec=nsec), frame_id=''), name=list(names),
-              position=np.asarray(position, dtype=np.float64),
-              velocity=np.asarray(velocity, dtype=np.float64),
-              effort=np.asarray(effort, dtype=np.float64))
+# --------------------------------------------------------------------------------------------
+# descriptions of an in-process run
+# --------------------------------------------------------------------------------------------
+
+def describe_run(scenario: Any, nn_config: Any = None, *, run_id: str = 'in-process',
+                 controller: tuple[str, Any, dict] | None = None, substeps: int | None = None,
+                 plant_model: str | None = None) -> tuple[list[tuple[str, bytes]],
+                                                          RunDescription]:
+    """The description messages an in-process run's nodes would have announced.
+
+    Parameters
+    ----------
+    scenario : StepScenario or SpinStandScenario
+        The run.
+    nn_config : RbfConfig, optional
+        The add-on (None: off).
+    run_id : str
+        The run id to announce.
+    controller : (kind, core, params), optional
+        As :func:`hdd_common.describe.controller_description` takes it (default: the
+        paper's PID for a ``StepScenario``, the Section 6 controller for a spin stand).
+    substeps : int, optional
+        The plant's sub-steps (its default if None).
+
+    Returns
+    -------
+    messages : list of (topic, bytes)
+        Plant, controller and (with the add-on) NN description, serialized.
+    description : RunDescription
+        What :func:`hdd_common.describe.run_description` makes of them.
+    """
+    from hdd_plant.spinstand import SpinStandScenario
+    spin = isinstance(scenario, SpinStandScenario)
+    model = plant_model or ('spinstand' if spin else 'peng')
+    kw = {} if substeps is None else {'substeps': substeps}
+    if spin:
+        pparams = scenario.plant_params(**kw)
+    else:
+        from hdd_plant.model import PlantParams
+        pparams = PlantParams(ts_s=scenario.ts_s, disturbance=scenario.disturbance, **kw)
+    if controller is None:
+        if spin:
+            from hdd_controller.linear import section6_controller
+            controller = ('section6', section6_controller(scenario.ts_s),
+                          {'ts_s': scenario.ts_s})
+        else:
+            from hdd_controller.linear import PidController, PidParams
+            pid = PidParams(ts_s=scenario.ts_s)
+            controller = ('pid', PidController(pid), dataclasses.asdict(pid))
+    nn_on = nn_config is not None
+    plant_scenario = dataclasses.replace(scenario, nn='on' if nn_on else 'off')
+    pd = plant_description(model, plant_scenario, pparams, use_nn=nn_on,
+                           wait_for_recorder=False)
+    msgs = [(tp.PLANT_DESCRIPTION.name, wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *pd)),
+            (tp.CONTROLLER_DESCRIPTION.name, wire.CONTROLLER_DESCRIPTION.encode(
+                0, 0, run_id, *controller_description(*controller)))]
+    if nn_on:
+        msgs.append((tp.NN_DESCRIPTION.name,
+                     wire.NN_DESCRIPTION.encode(0, 0, run_id, *nn_description(nn_config))))
+    frames = {name: decode(name, data) for name, data in msgs}
+    desc = run_description(frames[tp.PLANT_DESCRIPTION.name],
+                           frames[tp.CONTROLLER_DESCRIPTION.name],
+                           frames.get(tp.NN_DESCRIPTION.name))
+    return msgs, desc
 
 
-def write_trace_bag(path: str | Path, trace, scenario: StepScenario, nn_config: Any = None,
-                    recorder: str = 'hdd_sim.bag.write_trace_bag') -> Path:
+def write_trace_bag(path: str | Path, trace, scenario: Any, nn_config: Any = None,
+                    recorder: str = 'hdd_sim.bag.write_trace_bag', *,
+                    run_id: str = 'in-process', controller=None,
+                    substeps: int | None = None) -> Path:
     """Write an in-process :class:`hdd_sim.loop.Trace` as a bag of the graph's topics.
 
-    The bag has the same topics, types, stamps and configuration records as one recorded from
-    the graph, so the analysis and replay tools take either.
+    The bag has the same topics, types, stamps, descriptions and configuration records as one
+    recorded from the graph (without the recorder's acknowledgements), so the analysis and
+    replay tools take either.
 
     Parameters
     ----------
@@ -487,44 +653,43 @@ def write_trace_bag(path: str | Path, trace, scenario: StepScenario, nn_config: 
         New bag directory.
     trace : Trace
         The run; ``weights`` gives ``nn_state`` when the add-on is on.
-    scenario : StepScenario
+    scenario : StepScenario or SpinStandScenario
         Its scenario.
     nn_config : RbfConfig, optional
         The add-on's configuration (None: off; then ``u_nn``/``nn_state`` are not written).
+    run_id, controller, substeps
+        See :func:`describe_run`.
 
     Returns
     -------
     Path
         The bag directory.
     """
-    store = typestore()
-    clock_t = store.types['rosgraph_msgs/msg/Clock']
-    tm = store.types['builtin_interfaces/msg/Time']
-    u64 = store.types['std_msgs/msg/UInt64']
+    msgs, desc = describe_run(scenario, nn_config, run_id=run_id, controller=controller,
+                              substeps=substeps)
     nn = nn_config is not None
     ts_s = scenario.ts_s
     n = int(trace.step.size)
-    with RunBagWriter(path, scenario, nn_config, recorder=recorder) as bw:
+    enc_m, enc_c, enc_n = wire.MEASUREMENT.encode, wire.CONTROL.encode, wire.NN_STATE.encode
+    enc_t, enc_k = wire.PLANT_TRUTH.encode, wire.CLOCK.encode
+    with RunBagWriter(path, dataclasses.replace(desc, n_samples=n), recorder=recorder) as bw:
+        for name, data in msgs:
+            bw.write_raw(name, data)
         for k in range(n):
-            bw.write_message(tp.MEASUREMENT.name, _joint_state(
-                k, ts_s, ('y', 'd'), position=(trace.y[k], trace.d[k])))
-            sec, nsec = divmod(step_to_ns(k, ts_s), NS_PER_S)
-            bw.write_message(tp.CLOCK.name, clock_t(clock=tm(sec=sec, nanosec=nsec)))
-            bw.write_message(tp.U_LINEAR.name, _joint_state(
-                k, ts_s, ('vcm',), effort=(trace.u_linear[k],)))
+            s = divmod(step_to_ns(k, ts_s), NS_PER_S)
+            bw.write_raw(tp.MEASUREMENT.name, enc_m(*s, float(trace.y[k]), float(trace.d[k])))
+            bw.write_raw(tp.CLOCK.name, enc_k(*s))
+            bw.write_raw(tp.U_LINEAR.name, enc_c(*s, float(trace.u_linear[k])))
             if nn:
-                w = trace.weights[k] if trace.weights.size else ()
-                bw.write_message(tp.U_NN.name, _joint_state(
-                    k, ts_s, ('vcm',), effort=(trace.u_nn[k],)))
-                bw.write_message(tp.NN_STATE.name, _joint_state(
-                    k, ts_s, ['f_hat', *(f'w{i + 1}' for i in range(len(w)))],
-                    position=(trace.f_hat[k], *w)))
-            piv = trace.pivot[k] if trace.pivot is not None else math.nan
-            vel = trace.pivot_velocity[k] if trace.pivot_velocity is not None else math.nan
-            bw.write_message(tp.PLANT_TRUTH.name, _joint_state(
-                k, ts_s, ('pivot',), position=(piv,), velocity=(vel,),
-                effort=(trace.f_true[k],)))
-        bw.write_message(tp.RUN_END.name, u64(data=n))
+                w = [float(x) for x in trace.weights[k]] if trace.weights.size else []
+                bw.write_raw(tp.U_NN.name, enc_c(*s, float(trace.u_nn[k])))
+                bw.write_raw(tp.NN_STATE.name, enc_n(*s, float(trace.f_hat[k]), w))
+            piv = float(trace.pivot[k]) if trace.pivot is not None else math.nan
+            vel = (float(trace.pivot_velocity[k]) if trace.pivot_velocity is not None
+                   else math.nan)
+            bw.write_raw(tp.PLANT_TRUTH.name, enc_t(*s, piv, vel, float(trace.f_true[k])))
+        last = divmod(step_to_ns(max(n - 1, 0), ts_s), NS_PER_S)
+        bw.write_raw(tp.RUN_END.name, wire.RUN_END.encode(*last, desc.run_id, n))
     return Path(path)
 
 
@@ -540,22 +705,25 @@ class RecordedRun:
     ----------
     path : Path
         The bag directory.
-    scenario : StepScenario
-        The recorded scenario.
+    scenario : StepScenario or SpinStandScenario or None
+        The recorded scenario (None: the recorder never joined a run).
     nn_config_dict : dict or None
         The recorded NN configuration as stored (see :attr:`nn_config` for the object).
     run : dict
-        The ``hdd_servo.run`` record (status, samples, ...).
+        The ``hdd_servo.run`` record (status, samples, counts, ...).
     messages : dict
-        ``topic -> [(log_time_ns, msg), ...]`` in bag order; ``msg`` as the reader decoded it.
+        ``topic -> [(log_time_ns, msg), ...]`` in bag order; ``msg`` as the reader decoded it
+        (fields named as in the ``.msg`` files: ``y_um``, ``u_v``, ``weights_v``, ...).
     msgtypes : dict
         ``topic -> type name`` from the bag's channels.
     reader : str
         ``'rosbags'`` or ``'mcap'``.
+    custom_data : dict
+        Every ``custom_data`` entry of the bag metadata (JSON texts).
     """
 
     path: Path
-    scenario: StepScenario
+    scenario: Any
     nn_config_dict: dict | None
     run: dict
     messages: dict[str, list[tuple[int, Any]]]
@@ -563,6 +731,38 @@ class RecordedRun:
     reader: str = 'rosbags'
     custom_data: dict[str, str] = field(default_factory=dict)
     _trace: Any = None
+
+    def _custom(self, key: str) -> Any:
+        text = self.custom_data.get(key)
+        return json.loads(text) if text is not None else None
+
+    @property
+    def run_id(self) -> str | None:
+        """The run id the plant (or the replay driver) announced."""
+        return self._custom(KEY_RUN_ID)
+
+    @property
+    def scenario_dict(self) -> dict | None:
+        """``hdd_servo.scenario`` as stored (with ``plant_model``)."""
+        return self._custom(KEY_SCENARIO)
+
+    @property
+    def plant_model(self) -> str | None:
+        """``'peng'``, ``'spinstand'`` or ``'replay'`` (None: no run)."""
+        d = self.scenario_dict
+        if d is None:
+            return None
+        return d.get('plant_model', 'peng')
+
+    @property
+    def plant(self) -> dict | None:
+        """``hdd_servo.plant``: ``model`` and ``params``."""
+        return self._custom(KEY_PLANT)
+
+    @property
+    def controller(self) -> dict | None:
+        """``hdd_servo.controller``: the controller's description."""
+        return self._custom(KEY_CONTROLLER)
 
     @property
     def nn_config(self):
@@ -575,15 +775,24 @@ class RecordedRun:
         return self.nn_config_dict is not None
 
     @property
+    def open_loop(self) -> bool:
+        """An open-loop NN replay (``replay.py --drive nn``): its y is another run's."""
+        return self.plant_model == 'replay'
+
+    @property
     def label(self) -> str:
         """Short human-readable name: amplitude, disturbance, NN mode."""
         s = self.scenario
+        if s is None:
+            return 'no run'
         return f'{s.amplitude_um:g} um, {s.disturbance}, nn={s.nn}'
 
     @property
     def trace(self):
         """The run as a :class:`hdd_sim.loop.Trace` (see :func:`trace_from_messages`)."""
         if self._trace is None:
+            if self.scenario is None:
+                raise ValueError(f'bag {str(self.path)!r} holds no run')
             self._trace = trace_from_messages(self.messages, self.scenario.ts_s)
         return self._trace
 
@@ -597,11 +806,6 @@ class RecordedRun:
         return np.array([t for t, _ in self.messages.get(topic, [])], dtype=np.int64)
 
 
-def _msg_time_ns(m) -> int:
-    st = m.clock if hasattr(m, 'clock') else m.header.stamp
-    return int(st.sec) * NS_PER_S + int(st.nanosec)
-
-
 def _custom_from_metadata_yaml(path: Path) -> dict[str, str]:
     import yaml
     info = yaml.safe_load((path / 'metadata.yaml').read_text())
@@ -612,6 +816,10 @@ def _config_from_custom(custom: dict[str, str], path: Path):
     if KEY_SCENARIO not in custom:
         raise ValueError(f'bag {str(path)!r} has no {KEY_SCENARIO} record; not a run of this '
                          'project')
+    fmt = custom.get(KEY_FORMAT)
+    if fmt != BAG_FORMAT:
+        raise ValueError(f'bag {str(path)!r} is of format {fmt!r}, this version reads '
+                         f'{BAG_FORMAT!r} (typed hdd_interfaces messages); record it again')
     scenario = scenario_from_dict(json.loads(custom[KEY_SCENARIO]))
     nn = json.loads(custom.get(KEY_NN_CONFIG, 'null'))
     run = json.loads(custom.get(KEY_RUN, '{}'))
@@ -632,6 +840,8 @@ def mcap_file(path: str | Path) -> Path:
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedRun:
     """Read a bag with rosbags' :class:`~rosbags.highlevel.AnyReader`.
 
+    The types come from the definitions stored in the bag (nothing is registered).
+
     Parameters
     ----------
     path : path-like
@@ -648,7 +858,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedR
     want = set(topics) if topics is not None else None
     msgs: dict[str, list] = {}
     types: dict[str, str] = {}
-    with AnyReader([p], default_typestore=typestore()) as r:
+    with AnyReader([p]) as r:
         conns = [c for c in r.connections if want is None or c.topic in want]
         for c in conns:
             types[c.topic] = c.msgtype
@@ -689,9 +899,11 @@ def read_bag_mcap(path: str | Path, topics: Iterable[str] | None = None) -> Reco
                 if topics is None or ch.topic in topics:
                     types[ch.topic] = summary.schemas[ch.schema_id].name
                     msgs.setdefault(ch.topic, [])
-        for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=list(topics) if topics is not None else None, log_time_order=True):
-            msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
+        want = list(topics) if topics is not None else None
+        if want is None or want:
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=want, log_time_order=True):
+                msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
     scenario, nn, run = _config_from_custom(custom, f)
     return RecordedRun(p, scenario, nn, run, msgs, types, 'mcap', custom)
 
@@ -703,10 +915,11 @@ def _by_step(items: list[tuple[int, Any]], ts_s: float) -> dict[int, Any]:
 def trace_from_messages(messages: dict[str, list[tuple[int, Any]]], ts_s: float):
     """Assemble a :class:`hdd_sim.loop.Trace` from a run's messages.
 
-    One row per recorded measurement, k = 0 .. n-1; a value whose message is not in the bag
-    (the last sample of a run stopped mid-step) is NaN. ``weights`` are ``nn_state``'s
-    ``w1..wl`` (shape (n, 0) without the add-on); ``u_nn``/``f_hat`` are 0 without it, as in
-    the in-process loop.
+    Messages are either a reader's decoded objects or :mod:`hdd_common.wire` frames (the
+    field names are the same). One row per recorded measurement, k = 0 .. n-1; a value whose
+    message is not in the bag (the last sample of a run stopped mid-step, or u_L of an
+    open-loop replay) is NaN. ``weights`` are ``nn_state``'s ``weights_v`` (shape (n, 0)
+    without the add-on); ``u_nn``/``f_hat`` are 0 without it, as in the in-process loop.
     """
     from hdd_sim.loop import Trace
 
@@ -719,27 +932,27 @@ def trace_from_messages(messages: dict[str, list[tuple[int, Any]]], ts_s: float)
     st = _by_step(messages.get(tp.NN_STATE.name, []), ts_s)
     truth = _by_step(messages.get(tp.PLANT_TRUTH.name, []), ts_s)
     nn_on = tp.U_NN.name in messages or tp.NN_STATE.name in messages
-    n_w = max((len(m.position) - 1 for m in st.values()), default=0)
+    n_w = max((len(m.weights_v) for m in st.values()), default=0)
     tr = Trace.empty(n, n_w)
     nan = math.nan
     tr.t[:] = [step_to_ns(k, ts_s) * 1e-9 for k in range(n)]  # as hdd_sim.loop
     for k in range(n):
         m = meas[k]
-        tr.y[k], tr.d[k] = float(m.position[0]), float(m.position[1])
-        tr.u_linear[k] = float(ul[k].effort[0]) if k in ul else nan
+        tr.y[k], tr.d[k] = float(m.y_um), float(m.d_um)
+        tr.u_linear[k] = float(ul[k].u_v) if k in ul else nan
         if nn_on:
-            tr.u_nn[k] = float(unn[k].effort[0]) if k in unn else nan
+            tr.u_nn[k] = float(unn[k].u_v) if k in unn else nan
             if k in st:
-                tr.f_hat[k] = float(st[k].position[0])
-                tr.weights[k] = np.asarray(st[k].position[1:], dtype=float)
+                tr.f_hat[k] = float(st[k].f_hat_v)
+                tr.weights[k] = np.asarray(st[k].weights_v, dtype=float)
             else:
                 tr.f_hat[k] = nan
                 tr.weights[k] = nan
         if k in truth:
             g = truth[k]
-            tr.pivot[k] = float(g.position[0])
-            tr.pivot_velocity[k] = float(g.velocity[0])
-            tr.f_true[k] = float(g.effort[0])
+            tr.pivot[k] = float(g.pivot_um)
+            tr.pivot_velocity[k] = float(g.pivot_velocity_um_s)
+            tr.f_true[k] = float(g.f_true_v)
         else:
             tr.pivot[k] = tr.pivot_velocity[k] = tr.f_true[k] = nan
     return tr
@@ -755,12 +968,15 @@ def check_run(rec: RecordedRun) -> list[str]:
     """Consistency problems of a recorded run (empty list: none).
 
     Checks that every per-sample topic of the run has exactly one message per sample, in
-    sample order k = 0, 1, ..., with log time equal to the stamp; that no handshake probe was
-    recorded; that each topic holds at least the ``samples`` the recorder counted complete and
-    at most one message per measurement (a run stopped mid-sample lacks only the last
-    samples' later messages); and that a run marked ``complete`` holds the scenario's number
-    of samples on every topic and the run end.
+    sample order k = 0, 1, ..., with log time equal to the stamp; that no handshake message
+    was recorded; that each topic holds at least the ``samples`` the recorder counted complete
+    and at most one message per measurement (a run stopped mid-sample lacks only the last
+    samples' later messages); that the descriptions in the bag are of the bag's run; and that
+    a run marked ``complete`` holds the announced number of samples on every topic and the
+    run end of its run.
     """
+    if rec.scenario is None:
+        return [] if rec.run.get('samples', 0) == 0 else ['samples recorded without a run']
     problems = []
     ts_s = rec.scenario.ts_s
     names = rec.run.get('topics') or [t.name for t in per_sample_topics(rec.nn_on)]
@@ -778,24 +994,30 @@ def check_run(rec: RecordedRun) -> list[str]:
             if t != _msg_time_ns(m):
                 problems.append(f'{name}: log time {t} != stamp {_msg_time_ns(m)}')
                 break
-            fid = getattr(getattr(m, 'header', None), 'frame_id', '')
-            if fid == HELLO_FRAME_ID:
-                problems.append(f'{name}: handshake probe recorded')
+            if _frame_id(m):
+                problems.append(f'{name}: a message with frame_id {_frame_id(m)!r} recorded')
                 break
+    for t in tp.DESCRIPTION_TOPICS:
+        for _, m in rec.messages.get(t.name, []):
+            if m.run_id != rec.run_id:
+                problems.append(f'{t.name}: description of run {m.run_id!r}, the bag is of '
+                                f'{rec.run_id!r}')
     acks = rec.messages.get(tp.RECORDER_ACK.name)
     if acks is not None and len(acks) != done:
         problems.append(f'{tp.RECORDER_ACK.name}: {len(acks)} acks for {done} complete samples')
     if rec.run.get('status') == 'complete':
-        if n != rec.scenario.n_steps:
-            problems.append(f'complete run with {n} samples, scenario has '
-                            f'{rec.scenario.n_steps}')
+        want = int(rec.run.get('expected_samples', n))
+        if n != want:
+            problems.append(f'complete run with {n} samples, {want} announced')
         for name in names:
             c = len(rec.messages.get(name, []))
             if c != n:
                 problems.append(f'{name}: {c} messages in a complete run of {n} samples')
         ends = rec.messages.get(tp.RUN_END.name, [])
-        if len(ends) != 1 or int(ends[0][1].data) != n:
-            problems.append(f'run end missing or wrong: {[int(m.data) for _, m in ends]}')
+        if (len(ends) != 1 or int(ends[0][1].samples) != n
+                or ends[0][1].run_id != rec.run_id):
+            problems.append('run end missing or wrong: '
+                            f'{[(m.run_id, int(m.samples)) for _, m in ends]}')
     return problems
 
 
@@ -810,13 +1032,13 @@ def inspect_mcap(path: str | Path) -> dict:
     Returns
     -------
     dict
-        ``profile``; ``schema_encodings`` and ``message_encodings`` (sets);
-        ``channel_metadata_keys`` (topic -> sorted keys); ``offered_qos`` (topic -> parsed
-        YAML list); ``statistics`` (message, channel, chunk, metadata counts, start/end time,
-        per-topic counts) or None; ``chunk_indexes`` (count);
-        ``message_indexed_topics`` (topics with message-index offsets in every chunk index);
-        ``metadata_indexes`` (names); ``rosbag2`` (the parsed ``serialized_metadata`` of the
-        ``rosbag2`` metadata record, or None).
+        ``profile``; ``schema_encodings`` and ``message_encodings`` (sets); ``schemas``
+        (type name -> schema text); ``channel_metadata_keys`` (topic -> sorted keys);
+        ``offered_qos`` (topic -> parsed YAML list); ``statistics`` (message, channel, chunk,
+        metadata counts, start/end time, per-topic counts) or None; ``chunk_indexes``
+        (count); ``message_indexed_topics`` (topics with message-index offsets in every chunk
+        index); ``metadata_indexes`` (names); ``rosbag2`` (the parsed ``serialized_metadata``
+        of the ``rosbag2`` metadata record, or None).
     """
     import yaml
     from mcap.reader import make_reader
@@ -851,6 +1073,7 @@ def inspect_mcap(path: str | Path) -> dict:
         'profile': header.profile,
         'library': header.library,
         'schema_encodings': {sc.encoding for sc in s.schemas.values()},
+        'schemas': {sc.name: sc.data.decode('utf-8') for sc in s.schemas.values()},
         'message_encodings': {ch.message_encoding for ch in s.channels.values()},
         'channel_metadata_keys': {ch.topic: sorted(ch.metadata) for ch in s.channels.values()},
         'offered_qos': {ch.topic: yaml.safe_load(ch.metadata.get('offered_qos_profiles', ''))

@@ -1,72 +1,92 @@
-"""Recorder node: writes every topic of a run into a rosbag2 MCAP bag, in lockstep with the plant.
+"""Recorder node: writes one run of the graph into a rosbag2 MCAP bag, in lockstep with the plant.
 
 Console script ``recorder_node``::
 
-    recorder_node --ros-args -p bag_path:=bags/run1 -p amplitude_um:=1.0 \\
-        -p "disturbance:='full'" -p "nn:='paper-sim'"
+    recorder_node --ros-args -p bag_path:=bags/run1
 
-Lockstep. The recorder is a required peer of the plant's start handshake when the plant runs
-with ``wait_for_recorder:=true``: it answers the plant's ``hello`` probes (measurement
-messages with ``header.frame_id == 'hello'``) with a ``hello`` JointState on
-:data:`hdd_common.topics.RECORDER_ACK`, but only once every per-sample topic it records has a
-matched publisher and the controller's (and NN's) own hello answers to the plant have arrived
-here on u_linear (u_nn, nn_state): a message received proves its writer sends to the
-recorder, so no first sample can be lost to discovery still in progress. (The plant's /clock
-and plant_truth writers are covered by creating the measurement subscription last; see
-:meth:`RecorderNode.create_endpoints`.) During the run
-it acknowledges sample k on ``RECORDER_ACK`` (an empty JointState stamped t_k) as soon as
-every per-sample message of k (measurement, u_linear, [u_nn, nn_state,] plant_truth, /clock)
-is written to the bag; the plant waits for ack(k-1) before integrating step k and for the ack
-of the last sample before announcing the run end. The recorder can therefore never fall
-behind by more than one sample, and nothing is dropped.
+That is all it needs: what the run is (plant model, scenario, plant parameters, controller,
+NN configuration, run id) comes from the run's own announcements, the description messages
+of the plant, the controller and the NN (:mod:`hdd_common.describe`), which are recorded into
+the bag as well and from which the bag metadata is written. Scenario and NN parameters, if
+given, are *expectations*: an announcement that differs ends the recorder before step 0 with
+one line naming the field (``recorder: invalid parameter nn='off': run <id> announces nn
+'paper-sim'``) and exit code 2, and no bag.
 
-The bag is finalised (MCAP summary, statistics, ``metadata.yaml``) on the run end, on SIGINT or
-SIGTERM, when the plant's publisher vanishes, and after ``timeout_s`` without a message
-(``startup_timeout_s`` before the plant's first message); the
-run's configuration and how it ended are stored in the bag's ``custom_data`` (see
-:mod:`hdd_sim.bag`). An existing bag path is refused with a one-line error and exit code 2
-before anything is created.
+Identity. The recorder joins exactly one run: the first whose hello probe it sees once that
+plant's description has arrived (or the one named by ``run_id``). The plant's measurement is
+pinned to the hello's publisher; its other writers (``/clock``, plant truth, run end, plant
+description) must belong to the same DDS participant. Each peer output (``u_linear``,
+``u_nn``, ``nn_state``) is pinned to the publisher whose hello answer for this run arrived
+first, and the peer's description must come from that publisher's participant. A message of
+any other publisher, and anything of another run (another plant's hello or description, a
+peer of another graph), is never written: it is counted per topic in ``foreign``. A
+well-formed message of the run that is stale, repeated, out of order or beyond the run is
+counted in ``ignored``; one that does not decode, carries a non-finite number or an unknown
+``frame_id`` in ``malformed``. The counts are stored in the bag's ``hdd_servo.run`` record;
+no such message ever stops the recording.
 
-Exit codes (those of :func:`hdd_common.ros.run_node`): 0 the run was recorded completely;
-130 stopped by SIGINT/SIGTERM (the bag holds every sample up to the stop); 1 the plant
-vanished, the timeout expired or the recording failed (the bag is still finalised); 2 an
-invalid parameter or an existing bag path (one line ``recorder: invalid parameter ...``,
-nothing created).
+Lockstep. The plant (``wait_for_recorder:=true``) probes with hellos until every required
+peer answered. The recorder answers (a ``RecorderAck`` with ``frame_id 'hello/<run id>'``)
+only when it has the plant's description of its run, the controller's and (with the NN) the
+NN's, every peer output has delivered a hello answer for this run here (a message received
+proves its writer sends to the recorder: matching is not symmetric in time), and every
+per-sample topic has a matched publisher. The plant's /clock and plant_truth writers are
+covered by creating the measurement subscription last (:meth:`RecorderNode.create_endpoints`).
+During the run it acknowledges sample k (``RecorderAck`` stamped t_k) as soon as every
+per-sample message of k (measurement, u_linear, [u_nn, nn_state,] plant_truth, /clock) is
+written; the plant waits for ack(k-1) before integrating step k and for the ack of the last
+sample before announcing the run end, so nothing is dropped.
+
+The bag is created when the run starts and finalised (MCAP summary, statistics,
+``metadata.yaml``) on the run end, on SIGINT or SIGTERM, when the plant's publisher vanishes,
+and after ``timeout_s`` without a message of the run (``startup_timeout_s`` before the run
+starts); an existing bag path is refused with a one-line error and exit code 2 before anything
+is created.
+
+Exit codes: 0 the run was recorded completely; 130 stopped by SIGINT/SIGTERM (the bag holds
+every sample up to the stop); 1 the plant vanished, the timeout expired or the recording
+failed (the bag is still finalised); 2 an invalid parameter, an existing bag path or an
+announcement that contradicts an expectation (one line ``recorder: invalid parameter ...``,
+no bag).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import signal
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
 
 from hdd_common import topics as tp
+from hdd_common import wire
+from hdd_common.describe import RunDescription, config_to_json, run_description
 from hdd_common.ros import (
     EXIT_INTERRUPTED,
     ParameterError,
     ParamSpec,
-    core_error,
+    RawTaker,
+    create_publisher,
+    create_subscription,
     declare_parameters,
-    decode_joint_state,
+    participant,
     qos_for,
     require,
     require_positive_finite,
     shutdown,
 )
-from hdd_common.scenario import DISTURBANCES, StepScenario
-from hdd_common.stamps import step_to_ns
+from hdd_common.scenario import DISTURBANCES
+from hdd_common.stamps import step_to_sec_nanosec
 from hdd_sim import bag as hbag
 
 EXIT_OK = 0
@@ -74,10 +94,13 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_STOPPED = EXIT_INTERRUPTED
 
-MSG_CLASSES = {'sensor_msgs/msg/JointState': JointState, 'rosgraph_msgs/msg/Clock': Clock,
-               'std_msgs/msg/UInt64': UInt64}
-
-_DEFAULTS = StepScenario()
+PEER_TOPICS = (tp.U_LINEAR, tp.U_NN, tp.NN_STATE)
+"""Outputs of the controller and the NN: each answers the plant's hello."""
+PLANT_TOPICS = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.RUN_END, tp.PLANT_DESCRIPTION)
+"""The plant's writers: the measurement is pinned to the hello's GID, the others to its
+participant."""
+SCENARIO_EXPECTATIONS = ('amplitude_um', 'disturbance', 'duration_s', 'ts_s', 'step_time_s')
+"""Scenario fields a recorder can be told to expect (both plant models have them)."""
 
 
 def _yaml_str(value: str) -> str:
@@ -86,35 +109,42 @@ def _yaml_str(value: str) -> str:
     return "'" + value.replace("'", "''") + "'"
 
 
-def recorder_parameters(bag_path: str | Path, scenario: StepScenario,
-                        nn_config=None, *, timeout_s: float | None = None,
+def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
+                        run_id: str | None = None, timeout_s: float | None = None,
                         startup_timeout_s: float | None = None) -> list[str]:
     """``--ros-args`` parameter overrides (``['-p', 'name:=value', ...]``) of a recorder.
 
     Parameters
     ----------
     bag_path : path-like
-        New bag directory.
-    scenario : StepScenario
-        The run's scenario (the same one the plant, controller and NN get).
+        New bag directory (the only required parameter).
+    scenario : StepScenario or SpinStandScenario, optional
+        Expectations: the run's plant model, ``amplitude_um``, ``disturbance``, ``nn``,
+        ``duration_s``, ``ts_s`` and ``step_time_s`` must be these (else exit 2 before step
+        0). None: record whatever run is announced.
     nn_config : RbfConfig, optional
-        The NN add-on's exact configuration, if it differs from ``named_config(scenario.nn)``
-        (recorded verbatim; default: the named configuration of ``scenario.nn``).
+        Expectation: the NN announces exactly this configuration.
+    run_id : str, optional
+        Join only this run (the orchestrator's choice, as the nodes get it).
     timeout_s : float, optional
-        Seconds without a message during the run before the recorder gives up (default: the
+        Seconds without a message of the run before the recorder gives up (default: the
         node's, 30 s).
     startup_timeout_s : float, optional
-        Seconds to wait for the plant's first message (default: the node's, 120 s).
+        Seconds to wait for the run to start (default: the node's, 120 s).
     """
-    p = {'bag_path': _yaml_str(str(bag_path)),
-         'amplitude_um': repr(float(scenario.amplitude_um)),
-         'disturbance': _yaml_str(scenario.disturbance),
-         'nn': _yaml_str(scenario.nn),
-         'duration_s': repr(float(scenario.duration_s)),
-         'ts_s': repr(float(scenario.ts_s)),
-         'step_time_s': repr(float(scenario.step_time_s))}
+    p = {'bag_path': _yaml_str(str(bag_path))}
+    if run_id:
+        p['run_id'] = _yaml_str(run_id)
+    if scenario is not None:
+        p['plant_model'] = _yaml_str(hbag.scenario_dict(scenario)['plant_model'])
+        p.update({'amplitude_um': repr(float(scenario.amplitude_um)),
+                  'disturbance': _yaml_str(scenario.disturbance),
+                  'nn': _yaml_str(scenario.nn),
+                  'duration_s': repr(float(scenario.duration_s)),
+                  'ts_s': repr(float(scenario.ts_s)),
+                  'step_time_s': repr(float(scenario.step_time_s))})
     if nn_config is not None:
-        p['nn_config_json'] = _yaml_str(hbag.config_to_json(nn_config))
+        p['nn_config_json'] = _yaml_str(config_to_json(nn_config))
     if timeout_s is not None:
         p['timeout_s'] = repr(float(timeout_s))
     if startup_timeout_s is not None:
@@ -125,29 +155,85 @@ def recorder_parameters(bag_path: str | Path, scenario: StepScenario,
     return out
 
 
-def recorder_command(bag_path: str | Path, scenario: StepScenario, nn_config=None, *,
-                     timeout_s: float | None = None, startup_timeout_s: float | None = None,
+def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
+                     run_id: str | None = None, timeout_s: float | None = None,
+                     startup_timeout_s: float | None = None,
                      python: str | None = None) -> list[str]:
-    """argv of a recorder process for one run (``python -m hdd_sim.recorder_node ...``).
+    """argv of a recorder process (``python -m hdd_sim.recorder_node ...``).
 
     Check the path first with :func:`hdd_sim.bag.check_new_bag_path` to fail before any
     process starts; the recorder checks again and exits 2 if the path exists.
 
     Parameters
     ----------
-    bag_path, scenario, nn_config, timeout_s, startup_timeout_s
+    bag_path, scenario, nn_config, run_id, timeout_s, startup_timeout_s
         See :func:`recorder_parameters`.
     python : str, optional
         Interpreter (default ``sys.executable``).
     """
     return [python or sys.executable, '-m', 'hdd_sim.recorder_node', '--ros-args',
-            *recorder_parameters(bag_path, scenario, nn_config, timeout_s=timeout_s,
-                                 startup_timeout_s=startup_timeout_s)]
+            *recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
+                                 timeout_s=timeout_s, startup_timeout_s=startup_timeout_s)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Expectations:
+    """What the recorder was told to expect (None / empty: anything)."""
+
+    run_id: str = ''
+    plant_model: str = ''
+    scenario: dict = dataclasses.field(default_factory=dict)
+    nn: str = ''
+    nn_config: dict | None = None
+    nn_config_text: str = ''
+
+    def check_plant(self, f: Any) -> None:
+        """Compare a plant description frame with the expectations.
+
+        Raises
+        ------
+        ParameterError
+            ``parameter NAME=VALUE: run <id> announces NAME <announced>`` for the first
+            field that differs.
+        """
+        rid = f.run_id
+        if self.plant_model and self.plant_model != f.plant_model:
+            raise _mismatch('plant_model', self.plant_model, rid, f.plant_model)
+        announced = json.loads(f.scenario_json)
+        for name, want in self.scenario.items():
+            got = announced.get(name)
+            if got != want:
+                raise _mismatch(name, want, rid, got)
+        if not f.use_nn and self.nn not in ('', 'off'):
+            raise _mismatch('nn', self.nn, rid, 'off')
+        if not f.use_nn and self.nn_config is not None:
+            raise ParameterError(f'parameter nn_config_json={self.nn_config_text!r}: run '
+                                 f'{rid} runs without the NN add-on')
+
+    def check_nn(self, rid: str, f: Any) -> None:
+        """Compare an NN description frame with the expectations (see :meth:`check_plant`)."""
+        if self.nn and self.nn != f.name:
+            raise _mismatch('nn', self.nn, rid, f.name)
+        if self.nn_config is not None:
+            announced = json.loads(f.config_json)
+            for name, want in self.nn_config.items():
+                got = announced.get(name)
+                if _plain(got) != _plain(want):
+                    raise ParameterError(f'parameter nn_config_json: run {rid} announces '
+                                         f'{name} {got!r}, expected {want!r}')
+
+
+def _plain(v: Any) -> Any:
+    return [_plain(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+
+def _mismatch(name: str, want: Any, rid: str, got: Any) -> ParameterError:
+    return ParameterError(f'parameter {name}={want!r}: run {rid} announces {name} {got!r}')
 
 
 class RecorderNode(Node):
-    """The recorder's node: parameters, subscriptions (raw CDR) and the acknowledgement
-    publisher; :meth:`record` runs the recording loop.
+    """The recorder's node: parameters, raw subscriptions and the acknowledgement publisher;
+    :class:`_Loop` records.
 
     Parameters
     ----------
@@ -156,23 +242,32 @@ class RecorderNode(Node):
     """
 
     PARAMETERS = (
-        ParamSpec('bag_path', '', 'bag directory to create (must not exist)'),
-        ParamSpec('amplitude_um', _DEFAULTS.amplitude_um, 'step height of the demand (um)'),
-        ParamSpec('disturbance', _DEFAULTS.disturbance,
-                  f'plant disturbance switch, one of {", ".join(DISTURBANCES)}'),
-        ParamSpec('nn', _DEFAULTS.nn, "NN add-on configuration name, 'off' without the add-on"),
+        ParamSpec('bag_path', '', 'bag directory to create (must not exist); required'),
+        ParamSpec('run_id', '',
+                  'join only the run with this id; empty: the first run whose start '
+                  'handshake the recorder sees'),
+        ParamSpec('plant_model', '',
+                  "expected plant model, 'peng' or 'spinstand' (empty: any)"),
+        ParamSpec('amplitude_um', math.nan,
+                  'expected step height / sine amplitude of the demand, um (NaN: any)'),
+        ParamSpec('disturbance', '',
+                  f'expected plant disturbance switch, one of {", ".join(DISTURBANCES)} '
+                  '(empty: any)'),
+        ParamSpec('nn', '',
+                  "expected NN configuration name, 'off' for a run without the add-on "
+                  '(empty: any)'),
         ParamSpec('nn_config_json', '',
-                  'exact NN configuration to record, as JSON of the RbfConfig fields; empty: '
-                  'the named configuration of nn'),
-        ParamSpec('duration_s', _DEFAULTS.duration_s, 'simulated duration (s)'),
-        ParamSpec('ts_s', _DEFAULTS.ts_s, 'sample period (s)'),
-        ParamSpec('step_time_s', _DEFAULTS.step_time_s, 'time of the demand step (s)'),
+                  'expected NN configuration, a JSON object of RbfConfig fields; each field '
+                  'given must equal the announced one (empty: any)'),
+        ParamSpec('duration_s', math.nan, 'expected simulated duration, s (NaN: any)'),
+        ParamSpec('ts_s', math.nan, 'expected sample period, s (NaN: any)'),
+        ParamSpec('step_time_s', math.nan, 'expected time of the demand step, s (NaN: any)'),
         ParamSpec('timeout_s', 30.0,
-                  'wall-clock seconds without any message during the run after which the '
+                  'wall-clock seconds without any message of the run after which the '
                   "recorder finalises the bag and exits 1 (longer than the plant's)"),
         ParamSpec('startup_timeout_s', 120.0,
-                  "wall-clock seconds to wait for the plant's first message before the "
-                  "recorder finalises an empty bag and exits 1 (longer than the plant's)"),
+                  'wall-clock seconds to wait for a run to start before the recorder '
+                  "finalises an empty bag and exits 1 (longer than the plant's)"),
     )
 
     def __init__(self, **kwargs) -> None:
@@ -180,12 +275,12 @@ class RecorderNode(Node):
         # services, they would leave clients hanging.
         kwargs.setdefault('start_parameter_services', False)
         super().__init__('recorder', **kwargs)
-        self.subs: dict[str, object] = {}
+        self.subs: dict[str, Any] = {}
         self.ack_pub = None
 
     # -- configuration ----------------------------------------------------------------------
-    def read_config(self) -> tuple[Path, StepScenario, object, float]:
-        """Declare the parameters; return validated ``(bag_path, scenario, nn_config,
+    def read_config(self) -> tuple[Path, Expectations, tuple[float, float]]:
+        """Declare the parameters; return validated ``(bag_path, expectations,
         (timeout_s, startup_timeout_s))``.
 
         Raises
@@ -200,14 +295,25 @@ class RecorderNode(Node):
             path = hbag.check_new_bag_path(g['bag_path'])
         except hbag.BagPathError as exc:
             raise ParameterError(f'parameter bag_path={g["bag_path"]!r}: {exc}') from None
-        try:
-            scenario = StepScenario(amplitude_um=g['amplitude_um'],
-                                    disturbance=g['disturbance'], nn=g['nn'],
-                                    duration_s=g['duration_s'], ts_s=g['ts_s'],
-                                    step_time_s=g['step_time_s'])
-        except ValueError as exc:
-            raise core_error(exc, g) from None
         require_positive_finite(g, 'timeout_s', 'startup_timeout_s')
+        require(g['plant_model'] in ('', 'peng', 'spinstand'), 'plant_model', g['plant_model'],
+                "'peng', 'spinstand' or empty")
+        require(g['disturbance'] in ('', *DISTURBANCES), 'disturbance', g['disturbance'],
+                f'one of {", ".join(DISTURBANCES)} or empty')
+        scenario = {}
+        for name in SCENARIO_EXPECTATIONS:
+            v = g[name]
+            if isinstance(v, str):
+                if v:
+                    scenario[name] = v
+            elif not math.isnan(v):
+                require(math.isfinite(v), name, v, 'finite (NaN: no expectation)')
+                scenario[name] = v
+        nn = g['nn']
+        if nn not in ('', 'off', 'custom'):
+            from hdd_nn.rbf import CONFIG_NAMES
+            require(nn in CONFIG_NAMES, 'nn', nn,
+                    f"one of {', '.join(CONFIG_NAMES)}, 'custom', 'off' or empty")
         text = g['nn_config_json']
         nn_config = None
         if text:
@@ -217,34 +323,34 @@ class RecorderNode(Node):
                 nn_config = None
             require(isinstance(nn_config, dict), 'nn_config_json', text,
                     'a JSON object of RbfConfig fields')
-            require(scenario.nn != 'off', 'nn_config_json', text,
-                    "empty when nn is 'off'")
-        elif scenario.nn != 'off':
-            from hdd_nn.rbf import named_config
-            try:
-                nn_config = named_config(scenario.nn)
-            except ValueError as exc:
-                raise ParameterError(f'parameter nn={scenario.nn!r}: {exc}') from None
-        return path, scenario, nn_config, (g['timeout_s'], g['startup_timeout_s'])
+            from hdd_nn.rbf import RbfConfig
+            names = {f.name for f in dataclasses.fields(RbfConfig)}
+            unknown = sorted(set(nn_config) - names)
+            require(not unknown, 'nn_config_json', text,
+                    f'RbfConfig fields only ({unknown[0] if unknown else ""!r} is not one)')
+            require(nn != 'off', 'nn_config_json', text, "empty when nn is 'off'")
+        exp = Expectations(run_id=g['run_id'], plant_model=g['plant_model'], scenario=scenario,
+                           nn=nn, nn_config=nn_config, nn_config_text=text)
+        return path, exp, (g['timeout_s'], g['startup_timeout_s'])
 
     # -- graph ------------------------------------------------------------------------------
-    def create_endpoints(self, topics: tuple[tp.Topic, ...]) -> None:
-        """Raw-CDR subscriptions of ``topics`` plus the run end, and the ack publisher.
+    def create_endpoints(self) -> None:
+        """Raw subscriptions of every topic of a run, and the ack publisher.
 
         The measurement subscription is created last, on purpose: DDS announces a
         participant's readers to the others in creation order over a reliable channel, so
         once a hello probe arrives on it the plant has matched every earlier reader too
         (/clock, plant_truth), and none of its first messages can be lost.
         """
-        order = sorted((*topics, tp.RUN_END), key=lambda t: t is tp.MEASUREMENT)
+        order = (*tp.DESCRIPTION_TOPICS, tp.RUN_END, tp.CLOCK, tp.PLANT_TRUTH, *PEER_TOPICS,
+                 tp.MEASUREMENT)
         for t in order:
-            self.subs[t.name] = self.create_subscription(
-                MSG_CLASSES[t.type], t.name, lambda _msg: None, qos_for(t), raw=True)
-        self.ack_pub = self.create_publisher(JointState, tp.RECORDER_ACK.name,
-                                             qos_for(tp.RECORDER_ACK))
+            self.subs[t.name] = create_subscription(self, t)
+        self.ack_pub = create_publisher(self, tp.RECORDER_ACK)
 
-    def offered_qos(self, topic: str) -> list:
-        """rosbags QoS profiles offered by the live publishers of ``topic``.
+    def offered_qos(self, topic: str, participants: set[bytes] | None = None) -> list:
+        """rosbags QoS profiles offered by the live publishers of ``topic`` (those of
+        ``participants`` only, if given).
 
         The RMW reports a remote publisher's history as ``unknown`` with depth 0; those two
         are filled in from the graph's profile (:func:`hdd_common.ros.qos_for`), so a player
@@ -257,23 +363,25 @@ class RecorderNode(Node):
         graph = hbag.qos_from_rclpy(qos_for(hbag.TOPICS_BY_NAME[topic]))
         out = []
         for info in infos:
+            if participants is not None and _info_participant(info) not in participants:
+                continue
             q = hbag.qos_from_rclpy(info.qos_profile)
             if q.history.name in ('UNKNOWN', 'SYSTEM_DEFAULT'):
                 q = q._replace(history=graph.history, depth=graph.depth)
             out.append(q)
         return out
 
-    # -- the loop ---------------------------------------------------------------------------
-    def record(self, writer: hbag.RunBagWriter, *, timeout_s: float,
-               startup_timeout_s: float | None = None,
-               should_stop: Callable[[], bool] = lambda: False) -> str:
-        """Record until the run ends, ``should_stop()`` turns true, the plant vanishes or
-        nothing arrives for ``timeout_s`` (``startup_timeout_s`` before the plant's first
-        message; default ``timeout_s``); return the run status (see
-        :data:`hdd_sim.bag.RUN_STATUSES`). The caller closes ``writer``.
-        """
-        return _Loop(self, writer, timeout_s, should_stop,
-                     startup_timeout_s or timeout_s).run()
+    def has_publisher(self, topic: str, part: bytes) -> bool:
+        """Whether a publisher of ``topic`` of participant ``part`` is in the graph."""
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: BLE001 - graph query is best effort
+            return self.count_publishers(topic) > 0
+        return any(_info_participant(i) == part for i in infos)
+
+
+def _info_participant(info) -> bytes:
+    return bytes(bytearray(info.endpoint_gid))[:12]
 
 
 class _Loop:
@@ -284,127 +392,308 @@ class _Loop:
     GRAPH_CHECK_S = 0.5
     DRAIN_S = 0.3
 
-    def __init__(self, node: RecorderNode, writer: hbag.RunBagWriter, timeout_s: float,
-                 should_stop: Callable[[], bool], startup_timeout_s: float) -> None:
+    def __init__(self, node: RecorderNode, path: Path, expect: Expectations, timeout_s: float,
+                 startup_timeout_s: float, should_stop: Callable[[], bool]) -> None:
         self.node = node
-        self.writer = writer
+        self.path = path
+        self.expect = expect
         self.timeout_s = timeout_s
         self.startup_timeout_s = startup_timeout_s
         self.should_stop = should_stop
+        self.log = node.get_logger()
         self.subs = list(node.subs.items())
-        self.expected = [t.name for t in writer.expected]
+        self.names = [n for n, _ in self.subs]
+        self.codecs = [wire.codec(hbag.TOPICS_BY_NAME[n].type) for n in self.names]
+        self.pointers = [s.handle.pointer for _, s in self.subs]
         self.wait_set = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
-        self.plant_seen = False
+        self.taker = RawTaker()
+        self.counts = {k: {} for k in hbag.COUNT_KINDS}
+        self.writer: hbag.RunBagWriter | None = None
+        self.status = 'error'
+        # before the run
+        self.plants: dict[bytes, tuple[Any, bytes]] = {}  # participant -> description
+        self.answers: dict[str, dict[str, bytes]] = {t.name: {} for t in PEER_TOPICS}
+        self.peer_descs: dict[str, dict[tuple[bytes, str], tuple[Any, bytes]]] = {
+            tp.CONTROLLER_DESCRIPTION.name: {}, tp.NN_DESCRIPTION.name: {}}
+        self.refused: set[str] = set()  # runs that do not wait for a recorder
+        # the joined run
+        self.run_id: str | None = None
+        self.plant_gid = b''
+        self.plant_part = b''
+        self.plant_desc: tuple[Any, bytes] | None = None
+        self.use_nn = False
+        self.expected: tuple[str, ...] = ()
+        self.peer_names: tuple[str, ...] = ()
+        self.pins: dict[str, bytes] = {}
+        self.nn_checked = False
         self.pending_hello: int | None = None
         self.hello_answered = False
-        self.peer_topics = {n for n in self.expected
-                            if n not in (tp.MEASUREMENT.name, tp.CLOCK.name,
-                                         tp.PLANT_TRUTH.name)}
-        self.hello_from: set[str] = set()
         self.done = False
-        self.log = node.get_logger()
+        self.other_plants: set[str] = set()
+        self.last_progress = time.monotonic()
 
-    def _ready_for_run(self) -> bool:
-        """Every per-sample topic has a matched publisher, and every peer output (u_linear,
-        u_nn, nn_state) has delivered a hello answer here: a message received from a writer
-        proves that writer sends to this recorder (matching is not symmetric in time)."""
-        return (self.peer_topics <= self.hello_from
-                and all(self.node.subs[n].get_publisher_count() > 0 for n in self.expected))
+    # -- counting ----------------------------------------------------------------------------
+    def _count(self, kind: str, name: str) -> None:
+        d = self.counts[kind]
+        d[name] = d.get(name, 0) + 1
 
-    def _answer_hello(self, t_ns: int) -> None:
-        self.node.ack_pub.publish(hbag.joint_state_cdr(t_ns, hbag.HELLO_FRAME_ID))
+    # -- the run's identity ------------------------------------------------------------------
+    def _join(self, rid: str, gid: bytes) -> None:
+        f, buf = self.plants[participant(gid)]
+        self.expect.check_plant(f)
+        self.run_id = rid
+        self.plant_gid = gid
+        self.plant_part = participant(gid)
+        self.plant_desc = (f, buf)
+        self.use_nn = bool(f.use_nn)
+        self.expected = tuple(t.name for t in hbag.per_sample_topics(self.use_nn))
+        self.peer_names = tuple(t.name for t in PEER_TOPICS if t.name in self.expected)
+        for name in self.peer_names:
+            gid_answer = self.answers[name].get(rid)
+            if gid_answer is not None:
+                self.pins[name] = gid_answer
+        self.log.info(f"joined run {rid} ({f.plant_model}, {f.n_samples} samples, NN "
+                      f"{'on' if f.use_nn else 'off'}, plant participant "
+                      f'{self.plant_part.hex()})')
+
+    def _peer_desc(self, desc_topic: tp.Topic, output: tp.Topic) -> tuple[Any, bytes] | None:
+        pin = self.pins.get(output.name)
+        if pin is None:
+            return None
+        return self.peer_descs[desc_topic.name].get((participant(pin), self.run_id))
+
+    def _ready(self) -> bool:
+        """The run is announced completely, every peer output answered for this run here, and
+        every per-sample topic has a matched publisher."""
+        if self.run_id is None:
+            return False
+        if any(n not in self.pins for n in self.peer_names):
+            return False
+        if self._peer_desc(tp.CONTROLLER_DESCRIPTION, tp.U_LINEAR) is None:
+            return False
+        if self.use_nn:
+            nn = self._peer_desc(tp.NN_DESCRIPTION, tp.U_NN)
+            if nn is None:
+                return False
+            if not self.nn_checked:
+                self.expect.check_nn(self.run_id, nn[0])
+                self.nn_checked = True
+        return all(self.node.subs[n].get_publisher_count() > 0 for n in self.expected)
+
+    def _start(self) -> None:
+        """Create the bag with the run's description and write the announcements into it."""
+        ctrl = self._peer_desc(tp.CONTROLLER_DESCRIPTION, tp.U_LINEAR)
+        nn = self._peer_desc(tp.NN_DESCRIPTION, tp.U_NN) if self.use_nn else None
+        desc = run_description(self.plant_desc[0], ctrl[0], nn[0] if nn else None)
+        self._open(desc)
+        parts = {self.plant_part, *(participant(g) for g in self.pins.values())}
+        w = self.writer
+        for name in (*self.expected, tp.RUN_END.name, tp.PLANT_DESCRIPTION.name,
+                     tp.CONTROLLER_DESCRIPTION.name,
+                     *((tp.NN_DESCRIPTION.name,) if nn else ())):
+            w.add_topic(name, self.node.offered_qos(name, parts))
+        w.write_raw(tp.PLANT_DESCRIPTION.name, self.plant_desc[1], self.plant_desc[0])
+        w.write_raw(tp.CONTROLLER_DESCRIPTION.name, ctrl[1], ctrl[0])
+        if nn:
+            w.write_raw(tp.NN_DESCRIPTION.name, nn[1], nn[0])
+        self.log.info(f'recording run {self.run_id} ({", ".join(self.expected)}) to '
+                      f'{self.path}')
+
+    def _open(self, desc: RunDescription | None) -> None:
+        self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_sim.recorder_node')
+        self.writer.open()
+        self.writer.add_topic(tp.RECORDER_ACK,
+                              [hbag.qos_from_rclpy(qos_for(tp.RECORDER_ACK))])
+
+    def _answer_hello(self) -> None:
+        self.node.ack_pub.publish(wire.RECORDER_ACK.hello(self.run_id, self.pending_hello))
         if not self.hello_answered:
-            self.log.info('all per-sample publishers matched; answered the plant\'s hello')
+            self.log.info(f'run {self.run_id}: announced and matched; answered the hello')
         self.hello_answered = True
         self.pending_hello = None
 
-    def _check_hello(self, data: bytes) -> None:
-        """The plant's hello carries its ``ts_s`` and number of samples: a recorder configured
-        for another run would never see its samples complete, so refuse it at once."""
-        f = decode_joint_state(data)
-        sc = self.writer.scenario
-        if len(f.position) >= 1 and f.position[0] != sc.ts_s:
-            raise ParameterError(f'parameter ts_s={sc.ts_s!r}: the plant samples at '
-                                 f'ts_s={f.position[0]!r}')
-        if len(f.position) >= 2 and int(f.position[1]) != sc.n_steps:
-            raise ParameterError(f'parameter duration_s={sc.duration_s!r}: gives '
-                                 f'{sc.n_steps} samples, the plant runs {int(f.position[1])}')
-
-    def _handle(self, name: str, data: bytes) -> None:
-        if name in self.peer_topics and hbag.cdr_frame_id(data) == hbag.HELLO_FRAME_ID:
-            self.hello_from.add(name)
-            return
-        if name == tp.MEASUREMENT.name:
-            self.plant_seen = True
-            if hbag.cdr_frame_id(data) == hbag.HELLO_FRAME_ID:
-                self._check_hello(data)
-                self.pending_hello = hbag.cdr_time_ns(data)
-                return
-        for k in self.writer.write_raw(name, data):
-            ack = hbag.joint_state_cdr(step_to_ns(k, self.writer.scenario.ts_s))
+    # -- messages ----------------------------------------------------------------------------
+    def _handle(self, i: int, buf: bytes, gid: bytes) -> bool:
+        """One message; returns whether it belongs to the joined run."""
+        name = self.names[i]
+        try:
+            f = self.codecs[i].decode(buf)
+        except wire.WireError:
+            if self.run_id is not None and self._is_run_writer(name, gid):
+                self._count('malformed', name)
+            else:
+                self._count('foreign' if self.run_id is not None else 'malformed', name)
+            return False
+        if name == tp.PLANT_DESCRIPTION.name:
+            return self._on_plant_description(f, buf, gid)
+        if name in self.peer_descs:
+            self.peer_descs[name][(participant(gid), f.run_id)] = (f, buf)
+            if self.run_id is not None and f.run_id != self.run_id:
+                self._count('foreign', name)
+            return False
+        fid = getattr(f, 'frame_id', '')
+        if fid:
+            rid = wire.hello_run_id(fid)
+            if rid is None:
+                self._count('malformed' if self._is_run_writer(name, gid) else 'foreign', name)
+                return False
+            if name == tp.MEASUREMENT.name:
+                return self._on_hello(rid, f, gid)
+            if name in self.answers:
+                self.answers[name].setdefault(rid, gid)
+                if self.run_id is None:
+                    return False
+                if rid != self.run_id:
+                    self._count('foreign', name)
+                    return False
+                pin = self.pins.setdefault(name, gid) if name in self.peer_names else None
+                if pin != gid:
+                    self._count('foreign', name)  # a second peer answering: the plant refuses
+                    return False
+                return True
+            self._count('foreign', name)
+            return False
+        if self.run_id is None or not self._is_run_writer(name, gid):
+            self._count('foreign', name)
+            return False
+        if name == tp.RUN_END.name:
+            if f.run_id != self.run_id or self.writer is None or \
+                    self.writer.run_end_samples is not None:
+                self._count('foreign' if f.run_id != self.run_id else 'ignored', name)
+                return False
+        elif not wire.finite_frame(f):
+            self._count('malformed', name)
+            return True
+        if self.writer is None or (name != tp.RUN_END.name and not self.writer.accepts(name, f)):
+            self._count('ignored', name)
+            return True
+        for k in self.writer.write_raw(name, buf, f):
+            ack = wire.RECORDER_ACK.encode(*step_to_sec_nanosec(k, self.writer.ts_s))
             self.node.ack_pub.publish(ack)
             self.writer.write_raw(tp.RECORDER_ACK.name, ack)
         if name == tp.RUN_END.name:
             self.log.info(f'run end: {self.writer.run_end_samples} samples announced, '
                           f'{self.writer.complete_samples} recorded')
+        return True
 
-    def _take_all(self) -> int:
+    def _is_run_writer(self, name: str, gid: bytes) -> bool:
+        """Whether ``gid`` is the writer of the joined run on topic ``name``."""
+        if self.run_id is None:
+            return False
+        if name == tp.MEASUREMENT.name:
+            return gid == self.plant_gid
+        if name in self.pins:
+            return gid == self.pins[name]
+        if name in (tp.CLOCK.name, tp.PLANT_TRUTH.name, tp.RUN_END.name):
+            return participant(gid) == self.plant_part
+        return False
+
+    def _on_plant_description(self, f: Any, buf: bytes, gid: bytes) -> bool:
+        part = participant(gid)
+        self.plants[part] = (f, buf)
+        if self.run_id is None:
+            return False
+        if part == self.plant_part and f.run_id == self.run_id:
+            return True  # ours again (a late-joining reader gets the latched copy once)
+        self._count('foreign', tp.PLANT_DESCRIPTION.name)
+        if f.run_id not in self.other_plants:
+            self.other_plants.add(f.run_id)
+            self.log.warning(f'another plant announces run {f.run_id} (participant '
+                             f'{part.hex()}) on this domain; its messages are not recorded')
+        return False
+
+    def _on_hello(self, rid: str, f: Any, gid: bytes) -> bool:
+        if self.run_id is None:
+            if self.expect.run_id and rid != self.expect.run_id:
+                self._count('foreign', tp.MEASUREMENT.name)
+                return False
+            entry = self.plants.get(participant(gid))
+            if entry is None or entry[0].run_id != rid:
+                return False  # its description is still on the way; the plant probes again
+            if not entry[0].wait_for_recorder:
+                if rid not in self.refused:
+                    self.refused.add(rid)
+                    self.log.warning(f'run {rid} does not wait for a recorder '
+                                     '(wait_for_recorder false); not joining it')
+                return False
+            self._join(rid, gid)
+        elif rid != self.run_id or gid != self.plant_gid:
+            self._count('foreign', tp.MEASUREMENT.name)
+            return False
+        self.pending_hello = f.nanosec
+        return True
+
+    # -- waiting -----------------------------------------------------------------------------
+    def _take_all(self, ready: set[int] | None = None) -> int:
+        """Take every message available (on the subscriptions whose pointers are in
+        ``ready``, if given: the wait set is level-triggered, so the others are taken on the
+        next wake-up); returns the number that belong to the run."""
         n = 0
-        for name, sub in self.subs:
-            while True:
-                got = sub.handle.take_message(sub.msg_type, True)
-                if got is None:
-                    break
-                if not self.writer.has_topic(name):
-                    self.writer.add_topic(name, self.node.offered_qos(name))
-                self._handle(name, got[0])
-                n += 1
-        if self.writer.run_end_samples is not None and self.writer.status() == 'complete':
+        take = self.taker.take
+        for i, ptr in enumerate(self.pointers):
+            if ready is not None and ptr not in ready:
+                continue
+            while (r := take(ptr)) is not None:
+                if self._handle(i, *r):
+                    n += 1
+        w = self.writer
+        if w is not None and w.run_end_samples is not None and w.status() == 'complete':
             self.done = True
         return n
 
-    def _wait(self, timeout_s: float) -> None:
+    def _wait(self, timeout_s: float) -> set[int]:
+        """Block until a subscription has data or ``timeout_s`` passed; the pointers of the
+        subscriptions with data."""
         ws = self.wait_set
         ws.clear_entities()
         for _, sub in self.subs:
             ws.add_subscription(sub.handle)
         ws.wait(int(timeout_s * 1e9))
+        return set(ws.get_ready_entities('subscription'))
 
     def run(self) -> str:
-        self.writer.add_topic(tp.RECORDER_ACK,
-                              [hbag.qos_from_rclpy(qos_for(tp.RECORDER_ACK))])
-        last_msg = time.monotonic()
-        last_graph = last_msg
+        """The loop; returns the run status."""
+        t0 = time.monotonic()
+        last_msg = t0
+        last_graph = t0
         run_end_at: float | None = None
         while True:
             if self.should_stop():
                 self._drain()
                 return 'interrupted'
-            self._wait(self.POLL_S)
-            n = self._take_all()
+            n = self._take_all(self._wait(self.POLL_S))
             now = time.monotonic()
             if self.should_stop():  # a signal that arrived during the wait wins
                 continue
-            if self.pending_hello is not None and self._ready_for_run():
-                self._answer_hello(self.pending_hello)
+            if self.writer is None and self._ready():
+                self._start()
+            if self.pending_hello is not None and self.writer is not None:
+                self._answer_hello()
             if self.done:
                 return 'complete'
             if n:
                 last_msg = now
-            if self.writer.run_end_samples is not None:
+            w = self.writer
+            if w is not None and w.run_end_samples is not None:
                 run_end_at = run_end_at or now
                 if now - run_end_at > min(self.timeout_s, 5.0):
-                    self.log.error(f'run end announced {self.writer.run_end_samples} samples '
-                                   f'but only {self.writer.complete_samples} arrived')
+                    self.log.error(f'run end announced {w.run_end_samples} samples but only '
+                                   f'{w.complete_samples} arrived')
                     return 'interrupted'
-            limit = self.timeout_s if self.plant_seen else self.startup_timeout_s
+            if self.run_id is None:
+                if now - t0 > self.startup_timeout_s:
+                    self.log.error(f'no run joined within {self.startup_timeout_s:g} s; '
+                                   'finalising an empty bag')
+                    return 'timeout'
+                continue
+            limit = self.timeout_s if self.hello_answered else self.startup_timeout_s
             if now - last_msg > limit:
-                where = 'during the run' if self.plant_seen else 'from the plant'
-                self.log.error(f'no message {where} for {limit:g} s; finalising the bag')
+                self.log.error(f'no message of run {self.run_id} for {limit:g} s; '
+                               'finalising the bag')
                 return 'timeout'
-            if self.plant_seen and now - last_graph > self.GRAPH_CHECK_S and not n:
+            if now - last_graph > self.GRAPH_CHECK_S and not n:
                 last_graph = now
-                if self.node.count_publishers(tp.MEASUREMENT.name) == 0:
+                if not self.node.has_publisher(tp.MEASUREMENT.name, self.plant_part):
                     self._drain()
                     if self.should_stop():  # Ctrl-C on the whole graph: the plant went first
                         return 'interrupted'
@@ -418,6 +707,19 @@ class _Loop:
             self._wait(0.02)
             if not self._take_all():
                 break
+
+    def finalise(self, status: str) -> hbag.RunBagWriter:
+        """Close the bag (creating an empty one if the run never started) with ``status``
+        and the counts; returns the writer."""
+        if self.writer is None:
+            desc = run_description(self.plant_desc[0]) if self.plant_desc else None
+            self._open(desc)
+        w = self.writer
+        for kind, per in self.counts.items():
+            getattr(w, kind).update(per)
+        if w.is_open:
+            w.close(status)
+        return w
 
 
 class _StopFlag:
@@ -441,25 +743,22 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
-    writer = None
+    loop = None
     status = 'error'
     code = None
     try:
         node = RecorderNode()
         try:
-            path, scenario, nn_config, (timeout_s, startup_s) = node.read_config()
-            writer = hbag.RunBagWriter(path, scenario, nn_config,
-                                       recorder='hdd_sim.recorder_node')
+            path, expect, (timeout_s, startup_s) = node.read_config()
         except ParameterError as exc:
             sys.stderr.write(f'recorder: invalid {exc}\n')
             return EXIT_USAGE
-        node.create_endpoints(writer.expected)
-        writer.open()
-        node.get_logger().info(
-            f'recording {", ".join(t.name for t in writer.expected)} to {path}')
+        node.create_endpoints()
+        node.get_logger().info(f'waiting for a run to record into {path}'
+                               + (f' (run {expect.run_id})' if expect.run_id else ''))
+        loop = _Loop(node, path, expect, timeout_s, startup_s, lambda: bool(stop))
         try:
-            status = node.record(writer, timeout_s=timeout_s, startup_timeout_s=startup_s,
-                                 should_stop=lambda: bool(stop))
+            status = loop.run()
         except ParameterError as exc:
             sys.stderr.write(f'recorder: invalid {exc}\n')
             status, code = 'error', EXIT_USAGE
@@ -469,10 +768,18 @@ def main(args: list[str] | None = None) -> int:
         sys.stderr.write(f'recorder: error: {type(exc).__name__}: {exc}\n')
         status = 'error'
     finally:
-        if writer is not None and writer.is_open:
-            writer.close(status)
-            sys.stderr.write(f'recorder: {writer.complete_samples} samples ({status}) in '
-                             f'{writer.path}\n')
+        if loop is not None and code != EXIT_USAGE:
+            try:
+                w = loop.finalise(status)
+                odd = {k: sum(v.values()) for k, v in loop.counts.items()}
+                sys.stderr.write(f'recorder: {w.complete_samples} samples ({status}) in '
+                                 f'{w.path}; ignored {odd["ignored"]}, foreign '
+                                 f'{odd["foreign"]}, malformed {odd["malformed"]}\n')
+            except Exception as exc:  # noqa: BLE001 - report, keep the exit code path
+                sys.stderr.write(f'recorder: error finalising the bag: {exc}\n')
+                status = 'error'
+        elif loop is not None and loop.writer is not None and loop.writer.is_open:
+            loop.writer.close('error')  # pragma: no cover - expectations fail before the bag
         # The bag is closed; a hung DDS teardown must not keep the process alive.
         shutdown(node, 'recorder', code if code is not None else
                  EXIT_OK if status == 'complete' else EXIT_FAILED)

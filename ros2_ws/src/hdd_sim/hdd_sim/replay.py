@@ -1,9 +1,18 @@
 """Replay a recorded run: republish it, or drive a live NN node with its measurements.
 
+Both modes run on a private ``ROS_DOMAIN_ID`` reserved the way ``run_graph.py`` reserves one
+(:func:`hdd_sim.graph.reserve_domain_id`, localhost discovery, :func:`hdd_sim.graph.
+ros_environment`), unless ``--domain-id N`` names a domain to share; that domain is then used
+as it is, *without* a reservation (it is the domain of someone else's graph or tools, which
+may hold the reservation themselves).
+
 ``scripts/replay.py BAG`` (console script ``replay_bag``) republishes the bag's messages in
-sample order (measurement, /clock, plant_truth(k-1), u_linear, u_nn, nn_state of each sample,
-the run end last) with their recorded stamps and a ``/clock`` message per sample, on the
-graph's topics and QoS. Pacing:
+sample order (measurement, /clock, plant_truth, u_linear, u_nn, nn_state of each sample, the
+run end last) with their recorded stamps and a ``/clock`` message per sample, on the graph's
+topics and QoS, as the serialized bytes stored in the bag. It first waits (``--wait-timeout``,
+default 30 s) until the measurement topic has ``--wait-subscribers`` subscribers (default 1)
+and every subscriber discovered on a republished topic is matched, and fails with one line
+and exit 1 if none came: nothing is reported as replayed that nobody received. Pacing:
 
 * default, as fast as the subscribers take it: after every ``--window`` samples (default 10)
   each publisher waits until all its matched reliable subscriptions acknowledged what it sent
@@ -15,13 +24,20 @@ graph's topics and QoS. Pacing:
   set already), since acknowledgements only come on heartbeats (default 3 s);
 * ``--rate R``: sample k goes out at wall time t_k / R after the start (R = 1 is real time).
 
-``scripts/replay.py BAG --drive nn --out NEW_BAG [--config NAME | --config-json JSON]`` starts
-an ``nn_node`` with the recorded (or the given) RBF configuration, or uses one already running
-(``--use-running-node``), and drives it open loop as the lockstep master: hello probes until it
-answers, then measurement(k) exactly as recorded, wait for its u_nn(k) and nn_state(k), next
-sample; the run end last. Measurements, /clock and the node's outputs go into ``NEW_BAG`` (same
-format as the recorder's, with ``hdd_servo.run.extra.replay_of``). With the recorded
-configuration the recorded u_NL is reproduced exactly (tests check 1e-12).
+``scripts/replay.py BAG --drive nn --out NEW_BAG [--config NAME | --config-json JSON]`` is a
+master of the lockstep protocol (:class:`hdd_common.ros.LockstepMaster`): it picks a run id,
+announces a ``PlantDescription`` with ``plant_model 'replay'`` (its ``scenario_json`` names the
+source bag and run), starts an ``nn_node`` with the recorded (or the given) RBF configuration
+and that run id (or, with ``--use-running-node``, takes the one that joins), pins the NN's
+outputs to the node whose hello answers came first, and checks that the NN description of the
+run from that node's participant equals the requested configuration. Then, open loop,
+measurement(k) exactly as recorded, wait for u_nn(k) and nn_state(k) of the pinned node (any
+other publisher's messages are counted and never used), next sample; the run end last.
+``NEW_BAG`` holds both descriptions, the measurements, /clock and the node's outputs (same
+format as the recorder's; ``plant_model 'replay'``, ``hdd_servo.run.extra.replay_of``). With the
+recorded configuration the recorded u_NL is reproduced exactly (tests check 1e-12). A drive
+that fails before its first sample leaves no bag; one that fails later leaves a bag whose run
+status is ``error`` (the message in ``extra.error``), which the analysis refuses.
 """
 
 from __future__ import annotations
@@ -35,13 +51,15 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
 from hdd_common import topics as tp
-from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns
+from hdd_common import wire
+from hdd_common.describe import config_to_json, new_run_id, run_description, to_jsonable
+from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns, step_to_sec_nanosec
 from hdd_sim import bag as hbag
 
 EXIT_OK = 0
@@ -53,10 +71,51 @@ EXIT_INTERRUPTED = 130
 SAMPLE_ORDER = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.U_LINEAR, tp.U_NN, tp.NN_STATE,
                 tp.RECORDER_ACK)
 DEFAULT_TOPICS = tuple(t.name for t in (*SAMPLE_ORDER, tp.RUN_END) if t is not tp.RECORDER_ACK)
+NN_FIELDS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma', 'sigma',
+             'law')
+"""The RbfConfig fields that define what the add-on computes (checked against the NN's
+description; ``name`` and ``ts_s`` are labels)."""
 
 
 class ReplayError(RuntimeError):
     """The replay could not be done (one line for the user)."""
+
+
+# --------------------------------------------------------------------------------------------
+# the domain
+# --------------------------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def replay_domain(domain_id: int | None = None) -> Iterator[int]:
+    """Run the ``with`` block on a ROS domain: a reserved private one (default) or
+    ``domain_id`` (shared, not reserved). This process's environment is set as
+    :func:`hdd_sim.graph.ros_environment` sets a graph process's (localhost discovery) and
+    restored afterwards; processes started inside inherit it."""
+    from hdd_sim.graph import reserve_domain_id, ros_environment
+
+    with contextlib.ExitStack() as stack:
+        did = domain_id if domain_id is not None else stack.enter_context(reserve_domain_id())
+        env = ros_environment(did)
+        keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY',
+                'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER')
+        old = {k: os.environ.get(k) for k in keys}
+        for k in keys:
+            if k in env:
+                os.environ[k] = env[k]
+            else:
+                os.environ.pop(k, None)
+        try:
+            yield did
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+def _domain() -> str:
+    return os.environ.get('ROS_DOMAIN_ID', '0') or '0'
 
 
 # --------------------------------------------------------------------------------------------
@@ -70,7 +129,7 @@ def raw_messages(path: str | Path, topics: Iterable[str] | None = None
 
     want = set(topics) if topics is not None else None
     out: dict[str, list[tuple[int, bytes]]] = {}
-    with AnyReader([Path(path)], default_typestore=hbag.typestore()) as r:
+    with AnyReader([Path(path)]) as r:
         conns = [c for c in r.connections if want is None or c.topic in want]
         if conns:  # an empty selection would mean "all" to rosbags
             for c, t_ns, raw in r.messages(connections=conns):
@@ -85,7 +144,8 @@ def sample_schedule(msgs: dict[str, list[tuple[int, bytes]]], ts_s: float,
 
     ``plant_truth(k)`` belongs to sample k (its stamp) but is published, as by the plant,
     after measurement(k+1); here it is simply placed after sample k's measurement and clock,
-    which keeps the stamps in order.
+    which keeps the stamps in order. Stamps come from the messages themselves (decoded with
+    :mod:`hdd_common.wire`); handshake messages are left out.
 
     Returns
     -------
@@ -95,25 +155,23 @@ def sample_schedule(msgs: dict[str, list[tuple[int, bytes]]], ts_s: float,
     tail : list of (topic, bytes)
         Messages after the last sample (the run end).
     """
-    from hdd_common.ros import encode_clock
-
-    wanted = [t for t in topics]
+    wanted = list(topics)
     per_k: dict[int, dict[str, bytes]] = {}
     for name in wanted:
-        if name == tp.RUN_END.name:
+        if name == tp.RUN_END.name or name not in hbag.TOPICS_BY_NAME:
             continue
-        for t_ns, data in msgs.get(name, []):
-            if tp.CLOCK.name != name and hbag.cdr_frame_id(data) == hbag.HELLO_FRAME_ID:
+        for _t_ns, data in msgs.get(name, []):
+            f = hbag.decode(name, data)
+            if getattr(f, 'frame_id', ''):
                 continue
-            per_k.setdefault(ns_to_step(t_ns, ts_s), {})[name] = data
+            per_k.setdefault(ns_to_step(hbag.frame_time_ns(f), ts_s), {})[name] = data
     n = max(per_k) + 1 if per_k else 0
     order = [t.name for t in SAMPLE_ORDER]
     samples = []
     for k in range(n):
         got = per_k.get(k, {})
         if tp.CLOCK.name in wanted and tp.CLOCK.name not in got:
-            sec, nsec = divmod(step_to_ns(k, ts_s), NS_PER_S)
-            got[tp.CLOCK.name] = encode_clock(sec, nsec)
+            got[tp.CLOCK.name] = wire.CLOCK.encode(*step_to_sec_nanosec(k, ts_s))
         samples.append([(name, got[name]) for name in order if name in got])
     tail = [(tp.RUN_END.name, d) for _, d in msgs.get(tp.RUN_END.name, [])
             if tp.RUN_END.name in wanted]
@@ -158,10 +216,9 @@ def _init(args=None):
 
 
 def _publishers(node, names: Iterable[str]) -> dict[str, object]:
-    from hdd_common.ros import message_type, qos_for
+    from hdd_common.ros import create_publisher
 
-    return {n: node.create_publisher(message_type(hbag.TOPICS_BY_NAME[n]), n,
-                                     qos_for(hbag.TOPICS_BY_NAME[n])) for n in names}
+    return {n: create_publisher(node, hbag.TOPICS_BY_NAME[n]) for n in names}
 
 
 def _wait_until(cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> bool:
@@ -173,11 +230,34 @@ def _wait_until(cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.02
     return True
 
 
+def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float) -> str:
+    """Wait until the measurement publisher (or the first one) has ``n`` matched
+    subscriptions, then until every subscription discovered on any republished topic is
+    matched too (its first samples would be lost otherwise); returns the topic waited on.
+
+    Raises
+    ------
+    ReplayError
+        Fewer than ``n`` subscribers within ``timeout_s``.
+    """
+    name = tp.MEASUREMENT.name if tp.MEASUREMENT.name in pubs else next(iter(pubs))
+    first = pubs[name]
+    end = time.monotonic() + timeout_s
+    if not _wait_until(lambda: first.get_subscription_count() >= n, timeout_s):
+        raise ReplayError(f'no subscriber on {name} within {timeout_s:g} s on ROS_DOMAIN_ID '
+                          f'{_domain()} (found {first.get_subscription_count()}, need {n}); '
+                          'nothing was published')
+    _wait_until(lambda: all(p.get_subscription_count() >= node.count_subscribers(t)
+                            for t, p in pubs.items()), max(0.0, end - time.monotonic()))
+    return name
+
+
 def republish(path: str | Path, *, rate: float | None = None,
-              topics: Iterable[str] = DEFAULT_TOPICS, wait_subscribers: int = 0,
-              timeout_s: float = 30.0, window: int = 10,
-              progress: Callable[[str], None] | None = None) -> int:
-    """Republish a bag's run in sample order (see the module docstring).
+              topics: Iterable[str] = DEFAULT_TOPICS, wait_subscribers: int = 1,
+              wait_timeout_s: float = 30.0, timeout_s: float = 30.0, window: int = 10,
+              progress: Callable[[str], None] | None = None) -> tuple[int, int]:
+    """Republish a bag's run in sample order (see the module docstring) on this process's
+    ROS domain.
 
     Parameters
     ----------
@@ -189,44 +269,57 @@ def republish(path: str | Path, *, rate: float | None = None,
     topics : iterable of str
         Topics to publish (default all but the recorder's acks).
     wait_subscribers : int
-        Wait (up to ``timeout_s``) until the measurement topic has this many subscriptions.
+        Wait (up to ``wait_timeout_s``) until the measurement topic has this many
+        subscriptions; 0: publish whether anyone listens or not.
+    wait_timeout_s : float
+        Wall limit of the subscriber wait.
     timeout_s : float
-        Wall limit for the subscriber wait and for each acknowledgement wait.
+        Wall limit of each acknowledgement wait.
     window : int
         Without ``rate``: samples sent between two acknowledgement waits (1 ..
         LOCKSTEP_QOS_DEPTH // 2).
 
     Returns
     -------
-    int
-        Number of samples published.
+    (int, int)
+        Samples published, and the subscribers matched on the measurement topic (or the
+        first topic) at the start.
+
+    Raises
+    ------
+    ReplayError
+        No subscriber within the wait, or an acknowledgement that did not come.
     """
     from rclpy.duration import Duration
     from rclpy.node import Node
 
     if not 1 <= window <= tp.LOCKSTEP_QOS_DEPTH // 2:
         raise ValueError(f'window must lie in 1..{tp.LOCKSTEP_QOS_DEPTH // 2}, got {window}')
-    rec_sc = hbag.read_bag(path, topics=()).scenario
+    rec = hbag.read_bag(path, topics=())
+    if rec.scenario is None:
+        raise ReplayError(f'bag {str(path)!r} holds no run')
+    ts_s = rec.scenario.ts_s
     topics = list(topics)
     msgs = raw_messages(path, topics)
-    samples, tail = sample_schedule(msgs, rec_sc.ts_s, topics)
+    samples, tail = sample_schedule(msgs, ts_s, topics)
     ctx = _init()
     node = None
     try:
         node = Node('replay', context=ctx, start_parameter_services=False)
-        names = sorted({n for s in samples for n, _ in s} | {n for n, _ in tail})
+        names = [n for n in topics if any(n == m for s in samples for m, _ in s)
+                 or any(n == m for m, _ in tail)]
+        if not names:
+            raise ReplayError(f'bag {str(path)!r} has no message on {", ".join(topics)}')
         pubs = _publishers(node, names)
+        matched = 0
         if wait_subscribers > 0:
-            meas = pubs.get(tp.MEASUREMENT.name) or next(iter(pubs.values()))
-            if not _wait_until(lambda: meas.get_subscription_count() >= wait_subscribers,
-                               timeout_s):
-                raise ReplayError(f'fewer than {wait_subscribers} subscriber(s) on '
-                                  f'{meas.topic_name} after {timeout_s:g} s')
+            first = wait_for_subscribers(node, pubs, wait_subscribers, wait_timeout_s)
+            matched = pubs[first].get_subscription_count()
         ack_timeout = Duration(seconds=timeout_s)
         t0 = time.monotonic()
         for k, sample in enumerate(samples):
             if rate is not None:
-                delay = t0 + step_to_ns(k, rec_sc.ts_s) / NS_PER_S / rate - time.monotonic()
+                delay = t0 + step_to_ns(k, ts_s) / NS_PER_S / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
             for name, data in sample:
@@ -245,7 +338,7 @@ def republish(path: str | Path, *, rate: float | None = None,
             if not p.wait_for_all_acked(ack_timeout):
                 raise ReplayError(f'{p.topic_name}: the last samples were not acknowledged '
                                   f'within {timeout_s:g} s')
-        return len(samples)
+        return len(samples), matched
     finally:
         if node is not None:
             node.destroy_node()
@@ -256,12 +349,12 @@ def republish(path: str | Path, *, rate: float | None = None,
 # driving a live NN node
 # --------------------------------------------------------------------------------------------
 
-def nn_node_parameters(config: dict, ts_s: float) -> list[str]:
+def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> list[str]:
     """``-p`` overrides that make an ``nn_node`` run exactly ``config`` (RbfConfig fields).
 
     A known configuration name is passed as ``config`` (so the node's ``ts_s`` check
     applies); every field is passed explicitly, so the node runs the recorded values even if
-    the named configuration changed since.
+    the named configuration changed since. With ``run_id`` the node joins that run only.
     """
     from hdd_nn.rbf import CONFIG_NAMES
 
@@ -273,14 +366,17 @@ def nn_node_parameters(config: dict, ts_s: float) -> list[str]:
         out += ['-p', f'{f}:=[{vals}]']
     out += ['-p', f'sigma:={float(config["sigma"])!r}',
             '-p', f"law:='{config.get('law', 'descent')}'"]
+    if run_id:
+        out += ['-p', f"run_id:='{run_id}'"]
     return out
 
 
-def nn_node_command(config: dict, ts_s: float, *, timeout_s: float = 10.0,
-                    startup_timeout_s: float = 60.0, python: str | None = None) -> list[str]:
+def nn_node_command(config: dict, ts_s: float, *, run_id: str | None = None,
+                    timeout_s: float = 10.0, startup_timeout_s: float = 60.0,
+                    python: str | None = None) -> list[str]:
     """argv of an ``nn_node`` process running ``config`` (see :func:`nn_node_parameters`)."""
     return [python or sys.executable, '-m', 'hdd_nn.nn_node', '--ros-args',
-            *nn_node_parameters(config, ts_s), '-p', f'timeout_s:={float(timeout_s)!r}',
+            *nn_node_parameters(config, ts_s, run_id), '-p', f'timeout_s:={float(timeout_s)!r}',
             '-p', f'startup_timeout_s:={float(startup_timeout_s)!r}']
 
 
@@ -308,7 +404,7 @@ def resolve_config(recorded: dict | None, name: str | None = None,
     from hdd_nn.rbf import RbfConfig, named_config
 
     if name is not None:
-        base = hbag.to_jsonable(named_config(name))
+        base = to_jsonable(named_config(name))
     elif recorded is not None:
         base = dict(recorded)
     else:
@@ -344,7 +440,20 @@ def resolve_config(recorded: dict | None, name: str | None = None,
         cfg = hbag.nn_config_from_dict(base)
     except (TypeError, ValueError) as exc:
         raise ValueError(f'invalid RBF configuration: {exc}') from None
-    return hbag.to_jsonable(cfg)
+    return to_jsonable(cfg)
+
+
+def config_difference(announced: dict, requested: dict) -> tuple[str, object, object] | None:
+    """The first of :data:`NN_FIELDS` in which two RbfConfig dicts differ, as ``(field,
+    announced, requested)``; None if they compute the same."""
+    for f in NN_FIELDS:
+        a, r = announced.get(f), requested.get(f)
+        if isinstance(a, (list, tuple)) or isinstance(r, (list, tuple)):
+            a = list(a) if a is not None else None
+            r = list(r) if r is not None else None
+        if a != r:
+            return f, a, r
+    return None
 
 
 @dataclasses.dataclass
@@ -358,6 +467,23 @@ class DriveResult:
     """max |u_NL(new) - u_NL(recorded)| (None if the source bag has no u_nn)."""
     max_abs_dfhat_v: float | None
     node_returncode: int | None
+    run_id: str = ''
+    counts: dict = dataclasses.field(default_factory=dict)
+
+
+def compare_with_source(src: hbag.RecordedRun, u_nn: np.ndarray, f_hat: np.ndarray
+                        ) -> tuple[float | None, float | None]:
+    """max |u_NL - recorded u_NL| and max |f_hat - recorded f_hat| over the samples both
+    have (None: the source bag has no NN)."""
+    if not src.messages.get(tp.U_NN.name):
+        return None, None
+    a = np.array([float(m.u_v) for _, m in src.messages[tp.U_NN.name]])
+    fa = np.array([float(m.f_hat_v) for _, m in src.messages.get(tp.NN_STATE.name, [])])
+    m = min(a.size, u_nn.size)
+    du = float(np.max(np.abs(a[:m] - u_nn[:m]))) if m else math.nan
+    m = min(fa.size, f_hat.size)
+    dfh = float(np.max(np.abs(fa[:m] - f_hat[:m]))) if m else math.nan
+    return du, dfh
 
 
 def drive_nn(path: str | Path, out: str | Path, config: dict, *,
@@ -365,165 +491,280 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
              progress: Callable[[str], None] | None = None) -> DriveResult:
     """Feed a bag's measurements to a live NN node, open loop, and record its outputs.
 
+    Runs on this process's ROS domain (see :func:`replay_domain`).
+
     Parameters
     ----------
     path : path-like
         Source bag (any run: its measurements are what the node gets).
     out : path-like
-        New bag for the measurements, /clock and the node's u_nn, nn_state and run end.
+        New bag for the descriptions, measurements, /clock and the node's u_nn, nn_state
+        and the run end.
     config : dict
-        RBF configuration (see :func:`resolve_config`).
+        RBF configuration (see :func:`resolve_config`); the NN description of the run must
+        announce exactly it.
     start_node : bool
-        Start an ``nn_node`` process with ``config`` (stopped at the end); False: use one that
-        is already running on this ROS domain (its configuration is then the user's word).
+        Start an ``nn_node`` process with ``config`` and the run's id (stopped at the end);
+        False: use the one that joins the run.
     timeout_s : float
         Wall limit for the handshake and for each sample's outputs.
 
     Returns
     -------
     DriveResult
+
+    Raises
+    ------
+    ReplayError
+        The drive failed (one line); a bag is left only if it failed after the handshake,
+        with run status ``error``.
     """
-    from rclpy.duration import Duration
     from rclpy.executors import ExternalShutdownException
+    from rclpy.logging import LoggingSeverity
     from rclpy.node import Node
 
     from hdd_common.ros import (
-        HELLO_FRAME,
-        HELLO_SEC,
         InputWaiter,
-        encode_clock,
-        encode_joint_state,
-        message_type,
-        qos_for,
+        LockstepTimeoutError,
+        NodeError,
+        create_publisher,
+        create_subscription,
+        participant,
     )
 
     src = hbag.read_bag(path, topics=[tp.U_NN.name, tp.NN_STATE.name])
     sc = src.scenario
+    if sc is None:
+        raise ReplayError(f'bag {str(path)!r} holds no run')
+    if src.open_loop:
+        raise ReplayError(f'bag {str(path)!r} is itself an open-loop replay; drive its '
+                          f'source {src.scenario_dict.get("replay_of")!r} instead')
     out = hbag.check_new_bag_path(out)
-    meas = [(t, d) for t, d in raw_messages(path, [tp.MEASUREMENT.name]).get(
-        tp.MEASUREMENT.name, []) if hbag.cdr_frame_id(d) != hbag.HELLO_FRAME_ID]
+    meas = []
+    for _, d in raw_messages(path, [tp.MEASUREMENT.name]).get(tp.MEASUREMENT.name, []):
+        f = wire.MEASUREMENT.decode(d)
+        if not f.frame_id:
+            meas.append((d, f))
     n = len(meas)
     if n == 0:
         raise ReplayError(f'bag {str(path)!r} has no measurements')
-    new_sc = dataclasses.replace(sc, nn=config.get('name') or 'custom',
-                                 duration_s=n * sc.ts_s)
+    ts_s = sc.ts_s
+    run_id = new_run_id()
+    scen = {k: v for k, v in (src.scenario_dict or {}).items() if k != 'plant_model'}
+    scen.update(source_plant_model=src.plant_model, replay_of=str(path),
+                source_run_id=src.run_id, drive='nn')
+    if n != sc.n_steps:
+        scen['duration_s'] = n * ts_s
+    description = ('replay', float(ts_s), n, True, False, config_to_json(scen),
+                   config_to_json(src.plant or {}))
     proc = None
-    if start_node:
-        proc = subprocess.Popen(nn_node_command(config, sc.ts_s, timeout_s=timeout_s,
-                                                startup_timeout_s=timeout_s),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True)
     ctx = _init()
-    node = None
-    writer = hbag.RunBagWriter(out, new_sc, config, recorder='hdd_sim.replay --drive nn',
-                               expected_topics=(tp.MEASUREMENT, tp.U_NN, tp.NN_STATE,
-                                                tp.CLOCK))
-    writer.extra = {'replay_of': str(path), 'drive': 'nn',
-                    'node': 'started' if start_node else 'running'}
+    node = master = desc_waiter = writer = None
     status = 'error'
-    waiter = None
+    error = ''
+    got_u: list[float] = []
+    got_f: list[float] = []
     try:
         node = Node('replay_driver', context=ctx, start_parameter_services=False)
-        pubs = _publishers(node, [tp.MEASUREMENT.name, tp.CLOCK.name, tp.RUN_END.name])
-        subs = [(t.name, node.create_subscription(message_type(t), t.name, lambda _m: None,
-                                                  qos_for(t), raw=True))
-                for t in (tp.U_NN, tp.NN_STATE)]
-        waiter = InputWaiter(node, subs)
-        writer.open()
-        for t in (tp.MEASUREMENT, tp.CLOCK, tp.U_NN, tp.NN_STATE, tp.RUN_END):
-            writer.add_topic(t, [hbag.qos_from_rclpy(qos_for(t))])
-        # handshake: hello probes until the node answered on both outputs
-        hello = encode_joint_state(HELLO_SEC, 0, HELLO_FRAME, ['ts_s', 'n_steps'],
-                                   (sc.ts_s, float(n)))
-        answered: set[int] = set()
+        # the replay reports on stdout; its node logs warnings (another master on the
+        # domain) and nothing else
+        node.get_logger().set_level(LoggingSeverity.WARN)
         deadline = time.monotonic() + timeout_s
-        while len(answered) < 2:
-            if time.monotonic() > deadline:
-                raise ReplayError(f'the NN node did not answer the handshake within '
-                                  f'{timeout_s:g} s')
-            if proc is not None and proc.poll() is not None:
-                raise ReplayError(f'nn_node exited with {proc.returncode}: '
-                                  f'{proc.stderr.read().strip().splitlines()[-1:]}')
-            pubs[tp.MEASUREMENT.name].publish(hello)
-            end = time.monotonic() + 0.05
-            while time.monotonic() < end and len(answered) < 2:
-                for i in waiter.wait(end - time.monotonic()):
-                    while (buf := waiter.take(i)) is not None:
-                        if hbag.cdr_frame_id(buf) == HELLO_FRAME:
-                            answered.add(i)
-        # lockstep: measurement(k) as recorded, wait for u_nn(k) and nn_state(k)
-        for k, (_, data) in enumerate(meas):
-            t_k = step_to_ns(k, sc.ts_s)
-            if hbag.cdr_time_ns(data) != t_k:
+        known: dict[int, bytes] = {}
+        if start_node:
+            # A name of its own, so that its publishers are known before the handshake: the
+            # outputs are pinned to them; no other node's message is ever used.
+            node_name = f'replay_nn_{run_id[:8]}'
+            proc = subprocess.Popen(
+                [*nn_node_command(config, ts_s, run_id=run_id, timeout_s=timeout_s,
+                                  startup_timeout_s=timeout_s), '-r', f'__node:={node_name}'],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                start_new_session=True)
+            known = _own_publishers(node, node_name, proc, deadline)
+        master = _drive_master(node, run_id, description, known)
+        waiter = master.waiter
+        pub_clock = create_publisher(node, tp.CLOCK)
+        desc_waiter = InputWaiter(node, [(tp.NN_DESCRIPTION,
+                                          create_subscription(node, tp.NN_DESCRIPTION))])
+        # handshake (in short rounds, to notice a node that exited)
+        while True:
+            try:
+                master.handshake(min(1.0, max(0.05, deadline - time.monotonic())))
+                break
+            except LockstepTimeoutError:
+                if proc is not None and proc.poll() is not None:
+                    raise _node_failed(proc) from None
+                if time.monotonic() >= deadline:
+                    raise ReplayError(f'no NN node answered run {run_id} within '
+                                      f'{timeout_s:g} s on ROS_DOMAIN_ID {_domain()}'
+                                      ) from None
+            except NodeError as exc:
+                raise ReplayError(str(exc)) from None
+        pin = participant(waiter.pins[0])
+        if participant(waiter.pins[1]) != pin:
+            raise ReplayError(f'u_nn and nn_state of run {run_id} come from two participants '
+                              f'({pin.hex()}, {participant(waiter.pins[1]).hex()})')
+        nn_desc = _nn_description(desc_waiter, run_id, pin, deadline)
+        if nn_desc is None:
+            raise ReplayError(f'no NN description of run {run_id} from participant '
+                              f'{pin.hex()} within {timeout_s:g} s')
+        announced = json.loads(nn_desc[0].config_json)
+        diff = config_difference(announced, config)
+        if diff is not None:
+            raise ReplayError(f'the NN node of run {run_id} (participant {pin.hex()}) '
+                              f'announces {diff[0]} {diff[1]!r}, requested {diff[2]!r}')
+        # the run starts: from here on a failure leaves a bag that says so
+        plant_buf = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description)
+        plant_f = wire.PLANT_DESCRIPTION.decode(plant_buf)
+        writer = hbag.RunBagWriter(
+            out, run_description(plant_f, None, nn_desc[0]),
+            expected_topics=(tp.MEASUREMENT, tp.U_NN, tp.NN_STATE, tp.CLOCK),
+            recorder='hdd_sim.replay --drive nn')
+        writer.extra = {'replay_of': str(path), 'source_run_id': src.run_id, 'drive': 'nn',
+                        'node': 'started' if start_node else 'running',
+                        'nn_participant': pin.hex()}
+        writer.open()
+        for t in (tp.PLANT_DESCRIPTION, tp.NN_DESCRIPTION, tp.MEASUREMENT, tp.CLOCK, tp.U_NN,
+                  tp.NN_STATE, tp.RUN_END):
+            writer.add_topic(t)
+        writer.write_raw(tp.PLANT_DESCRIPTION.name, plant_buf, plant_f)
+        writer.write_raw(tp.NN_DESCRIPTION.name, nn_desc[1], nn_desc[0])
+        # lockstep, open loop: measurement(k) as recorded, wait for u_nn(k) and nn_state(k)
+        for k, (data, f) in enumerate(meas):
+            stamp = step_to_sec_nanosec(k, ts_s)
+            if (f.sec, f.nanosec) != stamp:
                 raise ReplayError(f'measurement {k} of {str(path)!r} is stamped '
-                                  f'{hbag.cdr_time_ns(data)} ns, not t_{k} = {t_k} ns')
-            clock = encode_clock(*divmod(t_k, NS_PER_S))
-            pubs[tp.MEASUREMENT.name].publish(data)
-            pubs[tp.CLOCK.name].publish(clock)
-            writer.write_raw(tp.MEASUREMENT.name, data)
+                                  f'{f.sec}.{f.nanosec:09d}, not t_{k}')
+            clock = wire.CLOCK.encode(*stamp)
+            master.pub_meas.publish(data)
+            pub_clock.publish(clock)
+            master.check_mid_run(k)
+            writer.write_raw(tp.MEASUREMENT.name, data, f)
             writer.write_raw(tp.CLOCK.name, clock)
-            got: set[int] = set()
-            deadline = time.monotonic() + timeout_s
-            while len(got) < 2:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    missing = [waiter.names[i] for i in range(2) if i not in got]
-                    raise ReplayError(f'no {", ".join(missing)} for sample {k} within '
-                                      f'{timeout_s:g} s')
-                for i in waiter.wait(left):
-                    while (buf := waiter.take(i)) is not None:
-                        if hbag.cdr_frame_id(buf) == HELLO_FRAME:
-                            continue
-                        if hbag.cdr_time_ns(buf) == t_k and i not in got:
-                            writer.write_raw(waiter.names[i], buf)
-                            got.add(i)
+            try:
+                got = waiter.wait_stamped({0: stamp, 1: stamp}, timeout_s, k)
+            except LockstepTimeoutError as exc:
+                raise ReplayError(str(exc)) from None
+            u, st = got[0], got[1]
+            writer.write_raw(tp.U_NN.name, wire.CONTROL.encode(*stamp, u.u_v), u)
+            writer.write_raw(tp.NN_STATE.name,
+                             wire.NN_STATE.encode(*stamp, st.f_hat_v, list(st.weights_v)), st)
+            got_u.append(u.u_v)
+            got_f.append(st.f_hat_v)
             if progress is not None and (k + 1) % 1000 == 0:
                 progress(f'{k + 1}/{n} samples')
-        end_msg = message_type(tp.RUN_END)()
-        end_msg.data = n
-        pubs[tp.RUN_END.name].publish(end_msg)
-        from rclpy.serialization import serialize_message
-        writer.write_raw(tp.RUN_END.name, serialize_message(end_msg))
-        pubs[tp.RUN_END.name].wait_for_all_acked(Duration(seconds=timeout_s))
+        last = step_to_sec_nanosec(n - 1, ts_s)
+        master.announce_end(n, last, timeout_s)
+        writer.write_raw(tp.RUN_END.name, wire.RUN_END.encode(*last, run_id, n))
         status = 'complete'
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 'interrupted'
         raise
+    except ReplayError as exc:
+        error = str(exc)
+        raise
+    except Exception as exc:
+        error = f'{type(exc).__name__}: {exc}'
+        raise
     finally:
-        if writer.is_open:
+        du, dfh = compare_with_source(src, np.array(got_u), np.array(got_f))
+        counts = master.waiter.counts() if master is not None else {}
+        if writer is not None and writer.is_open:
+            for kind, per in counts.items():
+                getattr(writer, kind).update({k: v for k, v in per.items() if v})
+            writer.extra.update(max_abs_du_v=du, max_abs_dfhat_v=dfh)
+            if error:
+                writer.extra['error'] = error
             writer.close(status)
-        if waiter is not None:
-            waiter.destroy()
+        if desc_waiter is not None:
+            desc_waiter.destroy()
+        if master is not None:
+            master.waiter.destroy()
         if node is not None:
             node.destroy_node()
         ctx.try_shutdown()
-        rc = None
-        if proc is not None:
+        rc = _stop_node(proc, timeout_s if status == 'complete' else 1.0)
+    return DriveResult(Path(out), writer.complete_samples, status, du, dfh, rc, run_id, counts)
+
+
+def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes]):
+    """The drive's :class:`hdd_common.ros.LockstepMaster`, with the inputs of ``known``
+    (index -> GID of the node the drive started) pinned before the handshake.
+
+    For those inputs another publisher answering the run is not a collision but a foreign
+    message, counted and never used: the drive knows which node is its own (a free foreign
+    NN node on a shared domain joins the first run it sees, this one too). Inputs not in
+    ``known`` (``--use-running-node``) keep the master's rule: the first answer pins, a
+    second publisher answering the run is a collision.
+    """
+    from hdd_common.ros import LockstepMaster
+
+    return LockstepMaster(node, [tp.U_NN, tp.NN_STATE], run_id=run_id, description=description,
+                          pinned=known)
+
+
+def _node_failed(proc: subprocess.Popen) -> ReplayError:
+    tail = proc.stderr.read().strip().splitlines()[-1:]
+    return ReplayError(f'nn_node exited with {proc.returncode} before the run'
+                       + (f': {tail[0]}' if tail else ''))
+
+
+def _own_publishers(node, node_name: str, proc: subprocess.Popen,
+                    deadline: float) -> dict[int, bytes]:
+    """GIDs of the u_nn and nn_state publishers of the node named ``node_name`` (subscription
+    indices 0 and 1 of the driver's waiter), from the ROS graph."""
+    gids: dict[int, bytes] = {}
+    while len(gids) < 2:
+        for i, t in enumerate((tp.U_NN, tp.NN_STATE)):
+            for info in node.get_publishers_info_by_topic(t.name):
+                if info.node_name == node_name:
+                    gids[i] = bytes(bytearray(info.endpoint_gid))
+        if len(gids) == 2:
+            break
+        if proc.poll() is not None:
+            raise _node_failed(proc)
+        if time.monotonic() >= deadline:
+            raise ReplayError(f'the nn_node started for the drive ({node_name}) did not '
+                              f'appear on ROS_DOMAIN_ID {_domain()} in time')
+        time.sleep(0.02)
+    return gids
+
+
+def _nn_description(waiter, run_id: str, part: bytes, deadline: float):
+    """``(frame, bytes)`` of the NN description of ``run_id`` from participant ``part``."""
+    from hdd_common.ros import participant
+
+    while True:
+        while (r := waiter.take_raw(0)) is not None:
+            buf, gid = r
             try:
-                rc = proc.wait(timeout=timeout_s if status == 'complete' else 1.0)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGINT)
-                try:
-                    rc = proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    with contextlib.suppress(ProcessLookupError):
-                        os.killpg(proc.pid, signal.SIGKILL)
-                    rc = proc.wait()
-            proc.stderr.close()
-    new = hbag.read_bag(out, topics=[tp.U_NN.name, tp.NN_STATE.name, tp.MEASUREMENT.name])
-    du = dfh = None
-    if tp.U_NN.name in src.messages and src.messages[tp.U_NN.name]:
-        a = np.array([float(m.effort[0]) for _, m in src.messages[tp.U_NN.name]])
-        b = np.array([float(m.effort[0]) for _, m in new.messages.get(tp.U_NN.name, [])])
-        m_ = min(a.size, b.size)
-        du = float(np.max(np.abs(a[:m_] - b[:m_]))) if m_ else math.nan
-        fa = np.array([float(m.position[0]) for _, m in src.messages[tp.NN_STATE.name]])
-        fb = np.array([float(m.position[0]) for _, m in new.messages.get(tp.NN_STATE.name,
-                                                                          [])])
-        m_ = min(fa.size, fb.size)
-        dfh = float(np.max(np.abs(fa[:m_] - fb[:m_]))) if m_ else math.nan
-    return DriveResult(Path(out), writer.complete_samples, status, du, dfh, rc)
+                f = wire.NN_DESCRIPTION.decode(buf)
+            except wire.WireError:
+                continue
+            if f.run_id == run_id and participant(gid) == part:
+                return f, buf
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        waiter.wait(min(left, 0.1))
+
+
+def _stop_node(proc: subprocess.Popen | None, grace_s: float) -> int | None:
+    if proc is None:
+        return None
+    try:
+        rc = proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            rc = proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            rc = proc.wait()
+    proc.stderr.close()
+    return rc
 
 
 # --------------------------------------------------------------------------------------------
@@ -536,8 +777,13 @@ def main(argv: list[str] | None = None) -> int:
 
     p = OneLineParser(prog='replay.py', description=(
         'Republish a recorded run in sample order with /clock, or drive a live NN node with '
-        'its measurements (open loop) and record the outputs.'))
+        'its measurements (open loop) and record the outputs. Runs on a private, reserved '
+        'ROS_DOMAIN_ID (printed) unless --domain-id is given.'))
     p.add_argument('bag', type=Path, metavar='BAG', help='recorded bag directory')
+    p.add_argument('--domain-id', type=int, metavar='N', default=None,
+                   help='share ROS_DOMAIN_ID N (0..232) with other processes instead of a '
+                        'private domain; N is then used as it is, not reserved (the '
+                        "reservation, the domain_coordinator port, is its owner's)")
     p.add_argument('--rate', type=float, metavar='R', default=None,
                    help='real-time factor (1 = real time); default: as fast as the '
                         'subscribers acknowledge')
@@ -546,8 +792,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--window', type=int, default=10, metavar='N',
                    help='without --rate: samples between acknowledgement waits (default 10, '
                         f'at most {tp.LOCKSTEP_QOS_DEPTH // 2})')
-    p.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
-                   help='wait until the measurement topic has N subscribers (default 0)')
+    p.add_argument('--wait-subscribers', type=int, default=1, metavar='N',
+                   help='republish once the measurement topic has N subscribers (default 1; '
+                        '0: publish even if nobody listens)')
+    p.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
+                   help='seconds to wait for the subscribers; none by then: one line, exit 1 '
+                        '(default 30)')
     p.add_argument('--drive', choices=('nn',), default=None,
                    help="'nn': feed the measurements to an NN node, lockstep, open loop")
     p.add_argument('--out', type=Path, metavar='NEW_BAG',
@@ -560,44 +810,44 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--law', choices=('descent', 'printed'), default=None,
                    help='with --drive: weight-law direction override')
     p.add_argument('--use-running-node', action='store_true',
-                   help='with --drive: use an nn_node already running (do not start one)')
+                   help='with --drive: use the nn_node that joins the run (do not start one); '
+                        'its announced configuration must be the requested one')
     p.add_argument('--timeout', type=float, default=30.0, metavar='S',
-                   help='wall seconds to wait for peers / each sample (default 30)')
+                   help='wall seconds to wait for the NN node / each acknowledgement or '
+                        'sample (default 30)')
     args = p.parse_args(argv)
     if not (args.bag / 'metadata.yaml').is_file():
         p.error(f'not a rosbag2 bag directory (no metadata.yaml): {str(args.bag)!r}')
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         p.error(f'--rate must be positive and finite, got {args.rate!r}')
-    if not (math.isfinite(args.timeout) and args.timeout > 0):
-        p.error(f'--timeout must be positive and finite, got {args.timeout!r}')
+    for flag in ('timeout', 'wait_timeout'):
+        v = getattr(args, flag)
+        if not (math.isfinite(v) and v > 0):
+            p.error(f'--{flag.replace("_", "-")} must be positive and finite, got {v!r}')
     if not 1 <= args.window <= tp.LOCKSTEP_QOS_DEPTH // 2:
         p.error(f'--window must lie in 1..{tp.LOCKSTEP_QOS_DEPTH // 2}, got {args.window}')
     if args.wait_subscribers < 0:
         p.error(f'--wait-subscribers must be >= 0, got {args.wait_subscribers}')
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        p.error(f'--domain-id must lie in [0, 232], got {args.domain_id}')
     try:
         rec = hbag.read_bag(args.bag, topics=())
     except (ValueError, KeyError) as exc:
         p.error(f'{str(args.bag)!r}: {exc}')
-    try:
-        if args.drive is None:
-            for flag in ('out', 'config', 'config_json', 'law'):
-                if getattr(args, flag) is not None:
-                    p.error(f'--{flag.replace("_", "-")} needs --drive nn')
-            topics = args.topics or list(DEFAULT_TOPICS)
-            bad = [t for t in topics if t not in hbag.TOPICS_BY_NAME]
-            if bad:
-                p.error(f'--topics: not a topic of the graph: {bad[0]!r}')
-            profile = use_fast_heartbeat()
-            try:
-                n = republish(args.bag, rate=args.rate, topics=topics,
-                              wait_subscribers=args.wait_subscribers, timeout_s=args.timeout,
-                              window=args.window,
-                              progress=lambda s: print(f'replay: {s}', flush=True))
-            finally:
-                if profile is not None:
-                    profile.unlink(missing_ok=True)
-            print(f'replay: {n} samples of {args.bag} ({rec.label}) republished')
-            return EXIT_OK
+    if rec.scenario is None:
+        p.error(f'{str(args.bag)!r}: the bag holds no run (status '
+                f'{rec.run.get("status")!r})')
+    if args.drive is None:
+        for flag in ('out', 'config', 'config_json', 'law'):
+            if getattr(args, flag) is not None:
+                p.error(f'--{flag.replace("_", "-")} needs --drive nn')
+        if args.use_running_node:
+            p.error('--use-running-node needs --drive nn')
+        topics = args.topics or list(DEFAULT_TOPICS)
+        bad = [t for t in topics if t not in hbag.TOPICS_BY_NAME]
+        if bad:
+            p.error(f'--topics: not a topic of the graph: {bad[0]!r}')
+    else:
         if args.out is None:
             p.error('--drive nn needs --out NEW_BAG')
         try:
@@ -613,20 +863,13 @@ def main(argv: list[str] | None = None) -> int:
             cfg = resolve_config(rec.nn_config_dict, args.config, args.config_json, args.law)
         except ValueError as exc:
             p.error(str(exc))
-        print(f'replay: driving nn ({cfg.get("name")}, {len(cfg["gamma"])} nodes, law '
-              f'{cfg["law"]}) with {args.bag} ({rec.label})', flush=True)
-        res = drive_nn(args.bag, args.out, cfg, start_node=not args.use_running_node,
-                       timeout_s=args.timeout,
-                       progress=lambda s: print(f'replay: {s}', flush=True))
-        line = f'replay: {res.samples} samples, outputs in {res.out_bag}'
-        if res.max_abs_du_v is not None:
-            line += (f'; max |u_NL - recorded u_NL| = {res.max_abs_du_v:.3g} V, '
-                     f'max |f_hat - recorded f_hat| = {res.max_abs_dfhat_v:.3g} V')
-        print(line)
-        if res.node_returncode not in (None, 0):
-            print(f'replay: warning: nn_node exited with {res.node_returncode}',
-                  file=sys.stderr)
-        return EXIT_OK
+    try:
+        with replay_domain(args.domain_id) as did:
+            where = (f'ROS_DOMAIN_ID {did} ' + ('(shared)' if args.domain_id is not None
+                                                else '(private)'))
+            if args.drive is None:
+                return _republish_cli(args, rec, topics, where)
+            return _drive_cli(args, rec, cfg, where)
     except ReplayError as exc:
         sys.stderr.write(f'replay.py: error: {exc}\n')
         return EXIT_FAILED
@@ -639,6 +882,44 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write('replay.py: interrupted\n')
             return EXIT_INTERRUPTED
         raise
+
+
+def _republish_cli(args, rec: hbag.RecordedRun, topics: list[str], where: str) -> int:
+    print(f'replay: republishing {args.bag} ({rec.label}) on {where}'
+          + (f'; waiting for {args.wait_subscribers} subscriber(s)'
+             if args.wait_subscribers else ''), flush=True)
+    profile = use_fast_heartbeat()
+    try:
+        n, matched = republish(args.bag, rate=args.rate, topics=topics,
+                               wait_subscribers=args.wait_subscribers,
+                               wait_timeout_s=args.wait_timeout, timeout_s=args.timeout,
+                               window=args.window,
+                               progress=lambda s: print(f'replay: {s}', flush=True))
+    finally:
+        if profile is not None:
+            profile.unlink(missing_ok=True)
+    print(f'replay: {n} samples of {args.bag} ({rec.label}) republished'
+          + (f' to {matched} subscriber(s)' if args.wait_subscribers else ''))
+    return EXIT_OK
+
+
+def _drive_cli(args, rec: hbag.RecordedRun, cfg: dict, where: str) -> int:
+    print(f'replay: driving nn ({cfg.get("name")}, {len(cfg["gamma"])} nodes, law '
+          f'{cfg["law"]}) open loop with {args.bag} ({rec.label}) on {where}', flush=True)
+    res = drive_nn(args.bag, args.out, cfg, start_node=not args.use_running_node,
+                   timeout_s=args.timeout,
+                   progress=lambda s: print(f'replay: {s}', flush=True))
+    line = f'replay: run {res.run_id}: {res.samples} samples, outputs in {res.out_bag}'
+    if res.max_abs_du_v is not None:
+        line += (f'; max |u_NL - recorded u_NL| = {res.max_abs_du_v:.3g} V, '
+                 f'max |f_hat - recorded f_hat| = {res.max_abs_dfhat_v:.3g} V')
+    print(line)
+    foreign = sum(res.counts.get('foreign', {}).values())
+    if foreign:
+        print(f'replay: {foreign} message(s) of other publishers ignored')
+    if res.node_returncode not in (None, 0):
+        print(f'replay: warning: nn_node exited with {res.node_returncode}', file=sys.stderr)
+    return EXIT_OK
 
 
 if __name__ == '__main__':
