@@ -767,6 +767,13 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
     except (KeyboardInterrupt, ExternalShutdownException):
         _say(node_name, 'interrupted' + (node.progress() if node is not None else ''))
         code = EXIT_INTERRUPTED
+    except Exception:
+        # rclpy's SIGINT/SIGTERM handler shuts the context down at once: a publish or take
+        # in progress then fails with an RCLError instead of reaching the wait set's guard.
+        if node is None or node.context.ok():
+            raise
+        _say(node_name, 'interrupted' + node.progress())
+        code = EXIT_INTERRUPTED
     finally:
         shutdown(node, node_name, code)
     return code
