@@ -21,7 +21,7 @@ from pathlib import Path
 
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
-from hdd_sim.analysis import spinstand_metrics
+from hdd_sim.analysis import format_spinstand, spinstand_metrics
 from hdd_sim.bag import BagPathError, check_new_bag_path
 from hdd_sim.cli import (
     OneLineParser,
@@ -121,18 +121,6 @@ def write_spinstand_outputs(trace, sc: SpinStandScenario, args: argparse.Namespa
         from hdd_sim.plotting import plot_run
         plot_run(trace, sc, args.plot, title=describe_spinstand(sc, sep='\n'))
     return metrics
-
-
-def format_spinstand(metrics: dict) -> str:
-    """One human-readable line of :func:`spinstand_metrics`."""
-    parts = [f"error rms {metrics['error_rms_um'] * 1e3:.2f} nm, "
-             f"3 sigma {metrics['error_3sigma_um'] * 1e3:.2f} nm"]
-    if metrics.get('error_rejection_periods'):
-        parts.append(f"error rejection {metrics['error_rejection_db']:.2f} dB (last "
-                     f"{metrics['error_rejection_periods']} periods)")
-    if 'settling_time_s' in metrics:
-        parts.append(format_metrics(metrics).rsplit(', ', 1)[0])
-    return ', '.join(parts) + f", {metrics['steps']} samples"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -42,6 +42,20 @@ def new_run_id() -> str:
     return str(uuid.uuid4())
 
 
+def scenario_line(sc: Any) -> str:
+    """One line on a scenario: the step (Section 5) or the spin stand's demand, disturbances
+    and disk (``SpinStandScenario`` has a ``demand``)."""
+    if not hasattr(sc, 'demand'):
+        return (f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms, disturbance '
+                f'{sc.disturbance}')
+    demand = {'sine': f'sine {sc.amplitude_um:g} um at {sc.frequency_hz:g} Hz',
+              'step': f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms',
+              'none': 'd = 0'}[sc.demand]
+    disk = ', '.join(n for n in ('rro', 'windage', 'noise') if getattr(sc, n)) or 'none'
+    return (f'{demand}, disturbance {sc.disturbance} ({sc.pivot_scaling}), disk {disk}, '
+            f'seed {sc.seed}')
+
+
 def _nan_if_none(v: float | None) -> float:
     return math.nan if v is None else float(v)
 

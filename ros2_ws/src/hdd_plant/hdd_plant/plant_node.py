@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 from hdd_common import topics, wire
-from hdd_common.describe import new_run_id, plant_description
+from hdd_common.describe import new_run_id, plant_description, scenario_line
 from hdd_common.ros import (
     EXIT_OK,
     LockstepMaster,
@@ -293,15 +293,8 @@ class PlantNode(LockstepNode):
     def _describe(self) -> str:
         """One line on the run: model, samples, demand, disturbances."""
         sc = self.scenario
-        if self.model == 'peng':
-            return (f'{sc.n_steps} samples of {sc.amplitude_um:g} um, disturbance '
-                    f'{sc.disturbance}')
-        demand = {'sine': f'sine {sc.amplitude_um:g} um at {sc.frequency_hz:g} Hz',
-                  'step': f'step {sc.amplitude_um:g} um at {sc.step_time_s:g} s',
-                  'none': 'd = 0'}[sc.demand]
-        disk = ', '.join(n for n in ('rro', 'windage', 'noise') if getattr(sc, n)) or 'none'
-        return (f'spin stand: {sc.n_steps} samples, {demand}, disturbance {sc.disturbance} '
-                f'({sc.pivot_scaling}), disk {disk}, seed {sc.seed}')
+        model = 'spin stand' if self.model == 'spinstand' else 'Peng VCM'
+        return f'{model}, {sc.n_steps} samples, {scenario_line(sc)}'
 
     def _unmatched(self) -> list[str]:
         """With a recorder: the recorded-only outputs that have no matched subscription yet.

@@ -43,6 +43,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - backend first
 
 from hdd_common import topics as tp  # noqa: E402
+from hdd_common.describe import scenario_line  # noqa: E402
 from hdd_common.scenario import StepScenario  # noqa: E402
 from hdd_sim import bag as hbag  # noqa: E402
 
@@ -104,16 +105,7 @@ def nn_label(nn_config: dict | None) -> str:
 
 def scenario_label(rec: hbag.RecordedRun) -> str:
     """The run's demand and disturbances as announced."""
-    sc = rec.scenario
-    if isinstance(sc, StepScenario):
-        return (f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms, disturbance '
-                f'{sc.disturbance}')
-    demand = {'sine': f'sine {sc.amplitude_um:g} um at {sc.frequency_hz:g} Hz',
-              'step': f'step {sc.amplitude_um:g} um at {sc.step_time_s * 1e3:g} ms',
-              'none': 'd = 0'}[sc.demand]
-    disk = ', '.join(n for n in ('rro', 'windage', 'noise') if getattr(sc, n)) or 'none'
-    return (f'{demand}, disturbance {sc.disturbance} ({sc.pivot_scaling}), disk {disk}, '
-            f'seed {sc.seed}')
+    return scenario_line(rec.scenario)
 
 
 def run_label(rec: hbag.RecordedRun) -> str:
@@ -577,6 +569,20 @@ def bag_name(scenario: StepScenario) -> str:
 # command line
 # --------------------------------------------------------------------------------------------
 
+def format_spinstand(m: dict) -> str:
+    """One human-readable line of :func:`spinstand_metrics`."""
+    from hdd_sim.cli import format_metrics
+
+    parts = [f"error rms {m['error_rms_um'] * 1e3:.2f} nm, "
+             f"3 sigma {m['error_3sigma_um'] * 1e3:.2f} nm"]
+    if m.get('error_rejection_periods'):
+        parts.append(f"error rejection {m['error_rejection_db']:.2f} dB (last "
+                     f"{m['error_rejection_periods']} periods)")
+    if 'settling_time_s' in m:
+        parts.append(format_metrics(m).rsplit(', ', 1)[0])
+    return ', '.join(parts) + f", {m['steps']} samples"
+
+
 def _line(m: dict) -> str:
     """One line of :func:`bag_metrics`: the label, then what was measured."""
     from hdd_sim.cli import format_metrics
@@ -589,14 +595,7 @@ def _line(m: dict) -> str:
                f'{dfh:.3g} V ({m["compared"]})')
         return f'{head}: open loop, {m["steps"]} samples, {cmp}'
     if m['kind'] == 'spinstand':
-        parts = [f"error rms {m['error_rms_um'] * 1e3:.2f} nm, 3 sigma "
-                 f"{m['error_3sigma_um'] * 1e3:.2f} nm"]
-        if m.get('error_rejection_periods'):
-            parts.append(f"error rejection {m['error_rejection_db']:.2f} dB (last "
-                         f"{m['error_rejection_periods']} periods)")
-        if 'settling_time_s' in m:
-            parts.append(format_metrics(m).rsplit(', ', 1)[0])
-        return f'{head}: ' + ', '.join(parts) + f", {m['steps']} samples"
+        return f'{head}: {format_spinstand(m)}'
     return f'{head}: {format_metrics(m)}'
 
 
