@@ -163,7 +163,8 @@ def test_bag_has_what_ros2_bag_needs(nn_run):
             assert '\nMSG: builtin_interfaces/Time\n' in schema
     topics = {t.name for t in (*tp.PER_SAMPLE_TOPICS, tp.RUN_END, *tp.DESCRIPTION_TOPICS)}
     assert set(info['channel_metadata_keys']) == topics
-    assert all(v == ['offered_qos_profiles'] for v in info['channel_metadata_keys'].values())
+    assert all(v == ['offered_qos_profiles', 'topic_type_hash']
+               for v in info['channel_metadata_keys'].values())
     latched = {t.name for t in tp.LATCHED_TOPICS}
     for name, profiles in info['offered_qos'].items():
         assert profiles and profiles[0]['reliability'] == 'reliable', name
@@ -184,6 +185,10 @@ def test_bag_has_what_ros2_bag_needs(nn_run):
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert rb == meta
     assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    assert meta['ros_distro'] == 'jazzy'
+    hashes_meta = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
+                   for t in meta['topics_with_message_count']}
+    assert info['topic_type_hash'] == hashes_meta
     assert meta['relative_file_paths'] == [f'{path.name}.mcap']
     assert meta['message_count'] == total
     counts = {t['topic_metadata']['name']: t['message_count']

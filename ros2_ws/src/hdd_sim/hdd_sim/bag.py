@@ -328,6 +328,173 @@ def _frame_id(m) -> str:
 
 
 # --------------------------------------------------------------------------------------------
+# the MCAP storage: bounded chunks, each written to the file when it closes
+# --------------------------------------------------------------------------------------------
+
+DEFAULT_CHUNK_DURATION_S = 0.1
+"""Default bound on the simulated time one chunk spans (log times t with t - t_first < it)."""
+DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
+"""Default bound on a chunk's uncompressed size (exceeded by at most one sample's messages)."""
+COMPRESSIONS = ('none', 'zstd')
+
+_INF_NS = 2**63 - 1
+
+
+def _dump_yaml(data: Any) -> str:
+    from io import StringIO
+
+    from ruamel.yaml import YAML
+    y = YAML(typ='safe')
+    y.default_flow_style = False
+    s = StringIO()
+    y.dump(data, s)
+    return s.getvalue()
+
+
+def dump_qos(qos: Sequence | str) -> str:
+    """``offered_qos_profiles`` text (rosbag2 version 9) of rosbags ``Qos`` profiles; a
+    text (e.g. copied from another bag) is kept as it is."""
+    if isinstance(qos, str):
+        return qos
+    from rosbags.rosbag2.metadata import dump_qos_v9
+    dumped = dump_qos_v9(list(qos))
+    return dumped if isinstance(dumped, str) else _dump_yaml(dumped).strip()
+
+
+class McapBagStorage:
+    """A rosbag2 (Jazzy) MCAP file and its ``metadata.yaml``, written with the ``mcap``
+    package's writer so that chunking is under control.
+
+    The file has what rosbag2's MCAP storage writes: profile ``ros2``, ``ros2msg`` schemas,
+    ``cdr`` channels with metadata ``offered_qos_profiles`` and ``topic_type_hash``, message
+    indexes per chunk, chunk indexes, statistics and the ``rosbag2`` metadata record (the
+    YAML of ``metadata.yaml``, ``ros_distro: jazzy``).
+
+    A chunk is closed -- written and handed to the kernel (``write(2)``; no ``fsync``) -- before
+    a message whose log time is later than the chunk's last one if the chunk then spans
+    ``chunk_duration_ns`` of log time or holds ``chunk_size_bytes`` of messages, and on
+    :meth:`flush`. Messages of one log time (one sample) are therefore never split over two
+    chunks, and a process killed with SIGKILL loses at most the open chunk.
+    """
+
+    def __init__(self, path: Path, *, chunk_duration_ns: int, chunk_size_bytes: int,
+                 compression: str = 'none') -> None:
+        from mcap.writer import CompressionType, Writer
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {", ".join(COMPRESSIONS)}, got '
+                             f'{compression!r}')
+        if not (chunk_duration_ns > 0 and chunk_size_bytes > 0):
+            raise ValueError('chunk duration and size must be positive')
+        self.path = path
+        self.chunk_duration_ns = int(chunk_duration_ns)
+        self.chunk_size_bytes = int(chunk_size_bytes)
+        self.compression = compression
+        path.mkdir(mode=0o755)  # FileExistsError: never overwrite
+        self.file = path / f'{path.name}.mcap'
+        self._fh = open(self.file, 'xb')  # noqa: SIM115 - closed in close()
+        self._mcap = Writer(self._fh, chunk_size=2**62,  # chunks are closed here
+                            compression=(CompressionType.ZSTD if compression == 'zstd'
+                                         else CompressionType.NONE))
+        self._mcap.start(profile='ros2', library='hdd_sim.bag (mcap python writer)')
+        self._schemas: dict[str, int] = {}
+        self.topics: list[dict] = []  # topic_metadata of metadata.yaml, per channel id - 1
+        self.counts: dict[int, int] = {}
+        self.custom_data: dict[str, str] = {}
+        self.t_min = _INF_NS
+        self.t_max = 0
+        self._chunk_first: int | None = None
+        self._chunk_last = 0
+        self._chunk_bytes = 0
+        self.chunks = 0
+        self.max_chunk_bytes = 0
+        self.closed = False
+
+    def add_connection(self, topic: str, msgtype: str, *, msgdef: str, rihs01: str,
+                       offered_qos_profiles: Sequence | str) -> int:
+        """Register a channel (and its schema once per type); returns the channel id."""
+        sid = self._schemas.get(msgtype)
+        if sid is None:
+            sid = self._mcap.register_schema(msgtype, 'ros2msg', msgdef.encode('utf-8'))
+            self._schemas[msgtype] = sid
+        qos = dump_qos(offered_qos_profiles)
+        cid = self._mcap.register_channel(topic, 'cdr', sid, {
+            'offered_qos_profiles': qos, 'topic_type_hash': rihs01})
+        self.topics.append({'name': topic, 'type': msgtype, 'serialization_format': 'cdr',
+                            'offered_qos_profiles': qos, 'type_description_hash': rihs01})
+        self.counts[cid] = 0
+        return cid
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A ``custom_data`` entry of the metadata."""
+        self.custom_data[key] = value
+
+    def write(self, cid: int, t_ns: int, data: bytes) -> None:
+        """Write one message (log time = publish time = ``t_ns``)."""
+        first = self._chunk_first
+        if first is not None and t_ns > self._chunk_last and (
+                t_ns - first >= self.chunk_duration_ns
+                or self._chunk_bytes >= self.chunk_size_bytes):
+            self.flush()
+            first = None
+        self._mcap.add_message(cid, t_ns, data, t_ns)
+        if first is None:
+            self._chunk_first = t_ns
+        self._chunk_last = max(self._chunk_last, t_ns)
+        self._chunk_bytes += len(data) + 31  # + the message record's header
+        self.counts[cid] += 1
+        self.t_min = min(self.t_min, t_ns)
+        self.t_max = max(self.t_max, t_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk (if it holds a message) and hand the file to the kernel."""
+        if self._chunk_first is not None:
+            self.chunks += 1
+            self.max_chunk_bytes = max(self.max_chunk_bytes, self._chunk_bytes)
+        self._mcap.flush()
+        self._chunk_first = None
+        self._chunk_bytes = 0
+
+    def metadata(self) -> dict:
+        """``rosbag2_bagfile_information`` as rosbag2 Jazzy writes it."""
+        count = sum(self.counts.values())
+        start = self.t_min if count else 0
+        duration = max(0, self.t_max - start) if count else 0
+        name = self.file.name
+        return {
+            'version': 9,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': tm, 'message_count': self.counts[i + 1]}
+                for i, tm in enumerate(self.topics)],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [name],
+            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': count}],
+            'custom_data': dict(self.custom_data) or None,
+            'ros_distro': 'jazzy',
+        }
+
+    def close(self) -> None:
+        """Write the ``rosbag2`` record, the summary and ``metadata.yaml``. Idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        self.flush()
+        info = self.metadata()
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(info).strip()})
+        self._mcap.finish()
+        self._fh.close()
+        meta = self.path / 'metadata.yaml'
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(_dump_yaml({'rosbag2_bagfile_information': info}), 'utf-8')
+        tmp.replace(meta)
+
+
+# --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
 
@@ -347,6 +514,14 @@ class RunBagWriter:
         message (default :func:`per_sample_topics` of ``description.use_nn``).
     recorder : str
         Who writes the bag (stored in ``hdd_servo.run``).
+    chunk_duration_s : float
+        Bound on the simulated time one MCAP chunk spans (default
+        :data:`DEFAULT_CHUNK_DURATION_S`, 100 ms).
+    chunk_size_bytes : int
+        Bound on a chunk's uncompressed size (default :data:`DEFAULT_CHUNK_SIZE_BYTES`,
+        1 MiB; exceeded by at most one sample's messages).
+    compression : str
+        ``'none'`` or ``'zstd'`` (chunk compression, which rosbag2 and Foxglove read).
 
     Attributes
     ----------
@@ -358,14 +533,19 @@ class RunBagWriter:
     Notes
     -----
     Use :meth:`open` (or ``with``) before writing; :meth:`close` writes the MCAP summary
-    (statistics, chunk and metadata indexes) and ``metadata.yaml``. Chunks go to disk as they
-    fill (1 MiB, about 2000 samples); the open chunk stays in memory until :meth:`close`, so
-    a recorder killed with SIGKILL leaves an unfinalised file (every other stop finalises).
+    (statistics, chunk and metadata indexes) and ``metadata.yaml``. A chunk is written to the
+    file when it closes (:class:`McapBagStorage`): at a sample boundary once it spans
+    ``chunk_duration_s`` or holds ``chunk_size_bytes``, and on :meth:`flush`. A writer killed
+    with SIGKILL leaves an unfinished file that loses only its open chunk;
+    :func:`recover_bag` rebuilds a finalised bag from the rest.
     """
 
     def __init__(self, path: str | Path, description: RunDescription | None = None, *,
                  expected_topics: Sequence[tp.Topic] | None = None,
-                 recorder: str = 'hdd_sim.bag') -> None:
+                 recorder: str = 'hdd_sim.bag',
+                 chunk_duration_s: float = DEFAULT_CHUNK_DURATION_S,
+                 chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
+                 compression: str = 'none') -> None:
         if description is not None and not isinstance(description, RunDescription):
             raise TypeError('description must be a hdd_common.describe.RunDescription (see '
                             f'describe_run), got {type(description).__name__}')
@@ -378,6 +558,17 @@ class RunBagWriter:
         self.ts_s = description.ts_s if description is not None else math.nan
         self.n_samples = description.n_samples if description is not None else 0
         self.recorder = recorder
+        if not (math.isfinite(chunk_duration_s) and chunk_duration_s > 0):
+            raise ValueError(f'chunk_duration_s must be positive, got {chunk_duration_s!r}')
+        if not (isinstance(chunk_size_bytes, int) and chunk_size_bytes > 0):
+            raise ValueError(f'chunk_size_bytes must be a positive integer, got '
+                             f'{chunk_size_bytes!r}')
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {", ".join(COMPRESSIONS)}, got '
+                             f'{compression!r}')
+        self.chunk_duration_ns = max(1, round(chunk_duration_s * NS_PER_S))
+        self.chunk_size_bytes = chunk_size_bytes
+        self.compression = compression
         self.extra: dict[str, Any] = {}
         self._writer = None
         self._conns: dict[str, Any] = {}
@@ -394,10 +585,22 @@ class RunBagWriter:
     # -- lifecycle --------------------------------------------------------------------------
     def open(self) -> RunBagWriter:
         """Create the bag directory and its MCAP file."""
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        self.path = check_new_bag_path(self.path)
+        self._writer = McapBagStorage(self.path, chunk_duration_ns=self.chunk_duration_ns,
+                                      chunk_size_bytes=self.chunk_size_bytes,
+                                      compression=self.compression)
         return self
+
+    def flush(self) -> None:
+        """Close the open chunk and write it to the file now (e.g. after the descriptions,
+        so that they and the channels survive a SIGKILL before the first chunk fills)."""
+        if self.is_open:
+            self._writer.flush()
+
+    @property
+    def storage(self) -> McapBagStorage | None:
+        """The MCAP storage (chunk counts, sizes); None before :meth:`open`."""
+        return self._writer
 
     def __enter__(self) -> RunBagWriter:
         return self.open()
@@ -472,7 +675,8 @@ class RunBagWriter:
         return name in self._conns
 
     def add_topic(self, topic: tp.Topic | str, qos: Iterable = ()) -> None:
-        """Register ``topic`` with its publishers' offered QoS profiles (rosbags ``Qos``).
+        """Register ``topic`` with its publishers' offered QoS profiles (rosbags ``Qos``, or
+        one ``offered_qos_profiles`` text copied from another bag).
 
         Called implicitly with :func:`default_offered_qos` by :meth:`write_raw` when the
         topic is not registered yet. A second call for the same topic is ignored.
@@ -483,7 +687,8 @@ class RunBagWriter:
         qos = list(qos) or [default_offered_qos(topic)]
         text, rihs01 = msgdef(topic.type)
         self._conns[topic.name] = self._writer.add_connection(
-            topic.name, topic.type, msgdef=text, rihs01=rihs01, offered_qos_profiles=qos)
+            topic.name, topic.type, msgdef=text, rihs01=rihs01,
+            offered_qos_profiles=qos[0] if isinstance(qos[0], str) else qos)
         self.counts.setdefault(topic.name, 0)
 
     # -- writing ----------------------------------------------------------------------------
@@ -1034,7 +1239,8 @@ def inspect_mcap(path: str | Path) -> dict:
     dict
         ``profile``; ``schema_encodings`` and ``message_encodings`` (sets); ``schemas``
         (type name -> schema text); ``channel_metadata_keys`` (topic -> sorted keys);
-        ``offered_qos`` (topic -> parsed YAML list); ``statistics`` (message, channel, chunk,
+        ``offered_qos`` (topic -> parsed YAML list); ``topic_type_hash`` (topic -> the
+        channel's RIHS01 hash); ``statistics`` (message, channel, chunk,
         metadata counts, start/end time, per-topic counts) or None; ``chunk_indexes``
         (count); ``message_indexed_topics`` (topics with message-index offsets in every chunk
         index); ``metadata_indexes`` (names); ``rosbag2`` (the parsed ``serialized_metadata``
@@ -1078,6 +1284,8 @@ def inspect_mcap(path: str | Path) -> dict:
         'channel_metadata_keys': {ch.topic: sorted(ch.metadata) for ch in s.channels.values()},
         'offered_qos': {ch.topic: yaml.safe_load(ch.metadata.get('offered_qos_profiles', ''))
                         for ch in s.channels.values()},
+        'topic_type_hash': {ch.topic: ch.metadata.get('topic_type_hash')
+                            for ch in s.channels.values()},
         'statistics': stats,
         'chunk_indexes': len(s.chunk_indexes),
         'message_indexed_topics': sorted(indexed or ()),

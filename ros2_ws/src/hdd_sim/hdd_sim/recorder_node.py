@@ -76,6 +76,7 @@ from hdd_common.ros import (
     ParameterError,
     ParamSpec,
     RawTaker,
+    check_params_files,
     create_publisher,
     create_subscription,
     declare_parameters,
@@ -265,6 +266,12 @@ class RecorderNode(Node):
         ParamSpec('timeout_s', 30.0,
                   'wall-clock seconds without any message of the run after which the '
                   "recorder finalises the bag and exits 1 (longer than the plant's)"),
+        ParamSpec('chunk_duration_s', hbag.DEFAULT_CHUNK_DURATION_S,
+                  'simulated seconds one MCAP chunk spans at most; a chunk is written to the '
+                  'file when it closes, so a SIGKILL loses at most this much of the run'),
+        ParamSpec('chunk_size_bytes', hbag.DEFAULT_CHUNK_SIZE_BYTES,
+                  'uncompressed bytes after which a chunk closes at the next sample'),
+        ParamSpec('compression', 'none', "MCAP chunk compression, 'none' or 'zstd'"),
         ParamSpec('startup_timeout_s', 120.0,
                   'wall-clock seconds to wait for a run to start before the recorder '
                   "finalises an empty bag and exits 1 (longer than the plant's)"),
@@ -277,6 +284,7 @@ class RecorderNode(Node):
         super().__init__('recorder', **kwargs)
         self.subs: dict[str, Any] = {}
         self.ack_pub = None
+        self.storage_options: dict[str, Any] = {}
 
     # -- configuration ----------------------------------------------------------------------
     def read_config(self) -> tuple[Path, Expectations, tuple[float, float]]:
@@ -295,7 +303,14 @@ class RecorderNode(Node):
             path = hbag.check_new_bag_path(g['bag_path'])
         except hbag.BagPathError as exc:
             raise ParameterError(f'parameter bag_path={g["bag_path"]!r}: {exc}') from None
-        require_positive_finite(g, 'timeout_s', 'startup_timeout_s')
+        require_positive_finite(g, 'timeout_s', 'startup_timeout_s', 'chunk_duration_s')
+        require(g['chunk_size_bytes'] > 0, 'chunk_size_bytes', g['chunk_size_bytes'],
+                'a positive number of bytes')
+        require(g['compression'] in hbag.COMPRESSIONS, 'compression', g['compression'],
+                "'none' or 'zstd'")
+        self.storage_options = {'chunk_duration_s': float(g['chunk_duration_s']),
+                                'chunk_size_bytes': int(g['chunk_size_bytes']),
+                                'compression': g['compression']}
         require(g['plant_model'] in ('', 'peng', 'spinstand'), 'plant_model', g['plant_model'],
                 "'peng', 'spinstand' or empty")
         require(g['disturbance'] in ('', *DISTURBANCES), 'disturbance', g['disturbance'],
@@ -496,11 +511,13 @@ class _Loop:
         w.write_raw(tp.CONTROLLER_DESCRIPTION.name, ctrl[1], ctrl[0])
         if nn:
             w.write_raw(tp.NN_DESCRIPTION.name, nn[1], nn[0])
+        w.flush()  # channels and descriptions are on file before step 0
         self.log.info(f'recording run {self.run_id} ({", ".join(self.expected)}) to '
                       f'{self.path}')
 
     def _open(self, desc: RunDescription | None) -> None:
-        self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_sim.recorder_node')
+        self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_sim.recorder_node',
+                                        **self.node.storage_options)
         self.writer.open()
         self.writer.add_topic(tp.RECORDER_ACK,
                               [hbag.qos_from_rclpy(qos_for(tp.RECORDER_ACK))])
@@ -738,9 +755,24 @@ class _StopFlag:
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``recorder_node`` (see the module docstring for the exit codes)."""
     stop = _StopFlag()
+    argv = sys.argv if args is None else args
+    try:  # before rcl parses them (its own error is a log line plus a traceback)
+        check_params_files('recorder', argv)
+        for a, b in zip(argv, argv[1:], strict=False):
+            if a in ('-p', '--param') and b.endswith(':=') and b.count(':=') == 1:
+                # rcl refuses an empty override with a log line of its own
+                raise ParameterError(f'parameter {b[:-2]}=\'\': an empty value (give '
+                                     f"{b}\"''\" for an empty string)")
+    except ParameterError as exc:
+        sys.stderr.write(f'recorder: invalid {exc}\n')
+        return EXIT_USAGE
     # Own handlers, not rclpy's: the loop finishes the message in hand, drains what already
     # arrived and finalises the bag instead of being interrupted mid-write.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - an unreadable parameter file, bad --ros-args
+        sys.stderr.write(f'recorder: invalid arguments: {" ".join(str(exc).split())}\n')
+        return EXIT_USAGE
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     loop = None
