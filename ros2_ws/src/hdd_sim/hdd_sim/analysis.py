@@ -617,9 +617,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--reader', choices=('rosbags', 'mcap'), default='rosbags',
                    help='bag reader: rosbags AnyReader (default) or mcap + mcap-ros2-support')
     args = p.parse_args(argv)
-    for b in args.bags:
-        if not (b / 'metadata.yaml').is_file():
-            p.error(f'not a rosbag2 bag directory (no metadata.yaml): {str(b)!r}')
+    for b in args.bags:  # unfinished, missing, empty, truncated: one line, exit 2
+        try:
+            hbag.check_bag(b)
+        except hbag.BagReadError as exc:
+            p.error(str(exc))
     if args.json is not None and not args.json.absolute().parent.is_dir():
         p.error(f'--json: directory {str(args.json.parent)!r} does not exist')
     if not math.isfinite(args.window) or args.window < 0:
@@ -629,6 +631,8 @@ def main(argv: list[str] | None = None) -> int:
     except AnalysisError as exc:
         sys.stderr.write(f'analyze.py: error: {exc}\n')
         return 1
+    except hbag.BagReadError as exc:
+        p.error(str(exc))
     except (ValueError, KeyError) as exc:
         sys.stderr.write(f'analyze.py: error: {" ".join(str(exc).split())}\n')
         return 1

@@ -74,11 +74,12 @@ KEY_CONTROLLER = 'hdd_servo.controller'
 KEY_NN_CONFIG = 'hdd_servo.nn_config'
 KEY_RUN = 'hdd_servo.run'
 
-RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'error')
+RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'error', 'recovered')
 """``complete``: the run end arrived and every sample is in the bag; ``interrupted``: SIGINT or
 SIGTERM; ``timeout``: nothing arrived for the recorder's timeout; ``plant_lost``: the plant's
 publisher vanished; ``error``: the recording (or a replay drive) failed; the bag is still
-finalised, and the analysis refuses it."""
+finalised, and the analysis refuses it; ``recovered``: rebuilt by :func:`recover_bag` from an
+unfinished bag (``samples``: those whose every message survived)."""
 
 PLANT_MODELS = ('peng', 'spinstand', 'replay')
 """``plant_model`` of a bag's run: the two plants, and ``replay`` for an open-loop NN drive
@@ -1011,12 +1012,6 @@ class RecordedRun:
         return np.array([t for t, _ in self.messages.get(topic, [])], dtype=np.int64)
 
 
-def _custom_from_metadata_yaml(path: Path) -> dict[str, str]:
-    import yaml
-    info = yaml.safe_load((path / 'metadata.yaml').read_text())
-    return dict(info['rosbag2_bagfile_information'].get('custom_data') or {})
-
-
 def _config_from_custom(custom: dict[str, str], path: Path):
     if KEY_SCENARIO not in custom:
         raise ValueError(f'bag {str(path)!r} has no {KEY_SCENARIO} record; not a run of this '
@@ -1025,21 +1020,23 @@ def _config_from_custom(custom: dict[str, str], path: Path):
     if fmt != BAG_FORMAT:
         raise ValueError(f'bag {str(path)!r} is of format {fmt!r}, this version reads '
                          f'{BAG_FORMAT!r} (typed hdd_interfaces messages); record it again')
-    scenario = scenario_from_dict(json.loads(custom[KEY_SCENARIO]))
-    nn = json.loads(custom.get(KEY_NN_CONFIG, 'null'))
-    run = json.loads(custom.get(KEY_RUN, '{}'))
+    try:
+        scenario = scenario_from_dict(json.loads(custom[KEY_SCENARIO]))
+        nn = json.loads(custom.get(KEY_NN_CONFIG, 'null'))
+        run = json.loads(custom.get(KEY_RUN, '{}'))
+    except (TypeError, json.JSONDecodeError) as exc:
+        raise BagReadError(f'bag {str(path)!r}: malformed run metadata '
+                           f'({_one_line(exc)})') from None
+    if not isinstance(run, dict) or not (nn is None or isinstance(nn, dict)):
+        raise BagReadError(f'bag {str(path)!r}: malformed run metadata ({KEY_RUN} or '
+                           f'{KEY_NN_CONFIG} is not an object)')
     return scenario, nn, run
 
 
 def mcap_file(path: str | Path) -> Path:
-    """The ``.mcap`` file of a bag directory (from ``metadata.yaml``)."""
-    import yaml
-    p = Path(path)
-    info = yaml.safe_load((p / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    files = info.get('relative_file_paths') or []
-    if len(files) != 1:
-        raise ValueError(f'bag {str(p)!r} must hold exactly one storage file, has {files!r}')
-    return p / files[0]
+    """The ``.mcap`` file of a bag directory (from ``metadata.yaml``; checked with
+    :func:`check_bag`)."""
+    return check_bag(path)
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedRun:
@@ -1056,21 +1053,23 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedR
     """
     from rosbags.highlevel import AnyReader
     p = Path(path)
-    if not (p / 'metadata.yaml').is_file():
-        raise FileNotFoundError(f'{str(p)!r} is not a rosbag2 directory (no metadata.yaml)')
-    custom = _custom_from_metadata_yaml(p)
+    f = check_bag(p)
+    custom = dict(bag_metadata(p).get('custom_data') or {})
     scenario, nn, run = _config_from_custom(custom, p)
     want = set(topics) if topics is not None else None
     msgs: dict[str, list] = {}
     types: dict[str, str] = {}
-    with AnyReader([p]) as r:
-        conns = [c for c in r.connections if want is None or c.topic in want]
-        for c in conns:
-            types[c.topic] = c.msgtype
-            msgs.setdefault(c.topic, [])
-        if conns:  # an empty selection would mean "all" to rosbags
-            for c, t_ns, raw in r.messages(connections=conns):
-                msgs[c.topic].append((t_ns, r.deserialize(raw, c.msgtype)))
+    try:
+        with AnyReader([p]) as r:
+            conns = [c for c in r.connections if want is None or c.topic in want]
+            for c in conns:
+                types[c.topic] = c.msgtype
+                msgs.setdefault(c.topic, [])
+            if conns:  # an empty selection would mean "all" to rosbags
+                for c, t_ns, raw in r.messages(connections=conns):
+                    msgs[c.topic].append((t_ns, r.deserialize(raw, c.msgtype)))
+    except Exception as exc:  # noqa: BLE001 - whatever rosbags raises on a damaged file
+        raise BagReadError(f'{str(f)!r}: cannot read the bag ({_one_line(exc)})') from None
     return RecordedRun(p, scenario, nn, run, msgs, types, 'rosbags', custom)
 
 
@@ -1081,14 +1080,23 @@ def read_bag_mcap(path: str | Path, topics: Iterable[str] | None = None) -> Reco
     record (``serialized_metadata``), the messages are decoded from the embedded ``ros2msg``
     schemas.
     """
+    p = Path(path)
+    if p.is_dir() or not p.exists():
+        f = check_bag(p)
+    else:
+        f, p = check_mcap_file(p), p.parent
+    try:
+        msgs, types, custom = _read_mcap(f, topics)
+    except Exception as exc:  # noqa: BLE001 - whatever the reader raises on a damaged file
+        raise BagReadError(f'{str(f)!r}: cannot read the bag ({_one_line(exc)})') from None
+    scenario, nn, run = _config_from_custom(custom, f)
+    return RecordedRun(p, scenario, nn, run, msgs, types, 'mcap', custom)
+
+
+def _read_mcap(f: Path, topics: Iterable[str] | None):
     import yaml
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    p = Path(path)
-    if p.is_dir():
-        f = mcap_file(p)
-    else:
-        f, p = p, p.parent
     msgs: dict[str, list] = {}
     types: dict[str, str] = {}
     custom: dict[str, str] = {}
@@ -1109,8 +1117,7 @@ def read_bag_mcap(path: str | Path, topics: Iterable[str] | None = None) -> Reco
             for _schema, channel, message, decoded in reader.iter_decoded_messages(
                     topics=want, log_time_order=True):
                 msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
-    scenario, nn, run = _config_from_custom(custom, f)
-    return RecordedRun(p, scenario, nn, run, msgs, types, 'mcap', custom)
+    return msgs, types, custom
 
 
 def _by_step(items: list[tuple[int, Any]], ts_s: float) -> dict[int, Any]:
@@ -1288,7 +1295,406 @@ def inspect_mcap(path: str | Path) -> dict:
                             for ch in s.channels.values()},
         'statistics': stats,
         'chunk_indexes': len(s.chunk_indexes),
+        'chunk_compressions': {ci.compression for ci in s.chunk_indexes if ci.compression},
         'message_indexed_topics': sorted(indexed or ()),
         'metadata_indexes': [m.name for m in s.metadata_indexes],
         'rosbag2': rosbag2,
     }
+
+
+# --------------------------------------------------------------------------------------------
+# checking, recovering and describing bags
+# --------------------------------------------------------------------------------------------
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+RECOVER_HINT = 'scripts/bag.py recover'
+
+
+class BagReadError(ValueError):
+    """A bag that cannot be read: missing, empty, truncated or not an MCAP, or a malformed
+    ``metadata.yaml``. The message is one line naming the file (bad input: exit 2)."""
+
+
+class UnfinishedBagError(BagReadError):
+    """A bag whose writer never finalised it (no ``metadata.yaml`` or no MCAP summary, e.g.
+    the recorder was killed with SIGKILL): :func:`recover_bag` (``scripts/bag.py recover``)
+    rebuilds a finalised bag from its complete chunks."""
+
+
+def _one_line(text: Any) -> str:
+    return ' '.join(str(text).split())
+
+
+def _unfinished(f: Path, why: str, bag: Path) -> UnfinishedBagError:
+    return UnfinishedBagError(f'{str(f)!r}: unfinished bag ({why}; the writer did not '
+                              f'finalise it, e.g. killed with SIGKILL); rebuild a finalised '
+                              f'copy with {RECOVER_HINT} {bag} --out NEW_BAG')
+
+
+def bag_metadata(path: str | Path) -> dict:
+    """``rosbag2_bagfile_information`` of a bag directory's ``metadata.yaml``.
+
+    Raises
+    ------
+    BagReadError
+        No directory, no or a malformed ``metadata.yaml`` (an unfinished bag:
+        :class:`UnfinishedBagError`).
+    """
+    import yaml
+    p = Path(path)
+    if not p.exists():
+        raise BagReadError(f'{str(p)!r}: no such bag directory (no metadata.yaml)')
+    if not p.is_dir():
+        raise BagReadError(f'{str(p)!r}: not a rosbag2 bag directory (a file)')
+    meta = p / 'metadata.yaml'
+    if not meta.is_file():
+        mcaps = sorted(p.glob('*.mcap'))
+        if mcaps:
+            raise _unfinished(mcaps[0], 'no metadata.yaml', p)
+        raise BagReadError(f'{str(p)!r}: not a rosbag2 bag directory (no metadata.yaml)')
+    try:
+        doc = yaml.safe_load(meta.read_text('utf-8'))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise BagReadError(f'{str(meta)!r}: malformed YAML ({_one_line(exc)})') from None
+    info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+    if not isinstance(info, dict) or not isinstance(info.get('relative_file_paths'), list):
+        raise BagReadError(f'{str(meta)!r}: not rosbag2 metadata (no '
+                           'rosbag2_bagfile_information with relative_file_paths)')
+    custom = info.get('custom_data')
+    if custom is not None and not isinstance(custom, dict):
+        raise BagReadError(f'{str(meta)!r}: custom_data is not a mapping')
+    return info
+
+
+def check_mcap_file(f: Path, bag: Path | None = None) -> Path:
+    """Check that ``f`` is a whole MCAP file (magic at both ends); return it.
+
+    Raises
+    ------
+    BagReadError
+        Missing, empty or not an MCAP file; :class:`UnfinishedBagError` without the closing
+        magic (a file cut off, or never finalised).
+    """
+    if not f.is_file():
+        raise BagReadError(f'{str(f)!r}: no such storage file')
+    size = f.stat().st_size
+    if size == 0:
+        raise BagReadError(f'{str(f)!r}: empty file, not an MCAP file')
+    with open(f, 'rb') as fh:
+        head = fh.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise BagReadError(f'{str(f)!r}: not an MCAP file (no MCAP magic)')
+        fh.seek(max(0, size - len(MCAP_MAGIC)))
+        tail = fh.read()
+    if size < 2 * len(MCAP_MAGIC) + 9 or tail != MCAP_MAGIC:
+        raise _unfinished(f, 'no MCAP summary and footer', bag or f.parent)
+    return f
+
+
+def check_bag(path: str | Path) -> Path:
+    """Check a bag directory (``metadata.yaml`` and a whole ``.mcap``); return the file.
+
+    Raises
+    ------
+    BagReadError
+        See :func:`bag_metadata` and :func:`check_mcap_file`.
+    """
+    p = Path(path)
+    info = bag_metadata(p)
+    files = info['relative_file_paths']
+    if len(files) != 1 or not isinstance(files[0], str):
+        raise BagReadError(f'{str(p / "metadata.yaml")!r}: a bag of this project has exactly '
+                           f'one storage file, it lists {files!r}')
+    return check_mcap_file(p / files[0], p)
+
+
+@dataclass
+class RecoveredBag:
+    """What :func:`recover_bag` made: the new bag and what it kept."""
+
+    path: Path
+    source: Path
+    chunks: int
+    messages: int
+    samples: int
+    expected_samples: int
+    lost_bytes: int
+    status: str
+
+
+def _scan_records(fh, size: int):
+    """``(offset, opcode, body)`` of every whole record after the magic, in file order; stops
+    at the first record that runs past the end of the file."""
+    import struct
+    pos = len(MCAP_MAGIC)
+    fh.seek(pos)
+    while pos + 9 <= size:
+        head = fh.read(9)
+        opcode, length = struct.unpack('<BQ', head)
+        if pos + 9 + length > size:
+            return
+        yield pos, opcode, fh.read(length)
+        pos += 9 + length
+
+
+def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none',
+                recorder: str = 'scripts/bag.py recover') -> RecoveredBag:
+    """Rebuild a complete, finalised bag ``out`` from an unfinished (or cut) one.
+
+    Reads the source's ``.mcap`` record by record without seeking to a summary (none may
+    exist), keeps every whole chunk whose CRC matches, and writes its schemas, channels
+    (with their QoS metadata) and messages, in order, into a new bag through
+    :class:`RunBagWriter`. The run's configuration is rebuilt from the recorded description
+    messages (:func:`hdd_common.describe.run_description`), the ``hdd_servo.run`` record says
+    ``status 'recovered'`` with the samples whose every message survived; the per-topic
+    ``ignored``/``foreign``/``malformed`` counts of the source, written only on finalising,
+    are lost. The source is only read.
+
+    Raises
+    ------
+    BagPathError
+        ``out`` exists (or its parent does not).
+    BagReadError
+        The source has no ``.mcap`` file, or it is not an MCAP file.
+    """
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import McapError
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    src = Path(source)
+    dst = check_new_bag_path(out)
+    if src.is_dir():
+        try:
+            info = bag_metadata(src)
+            files = [src / f for f in info['relative_file_paths']]
+        except BagReadError:  # no or a malformed metadata.yaml: the directory's .mcap
+            files = sorted(src.glob('*.mcap'))
+        if len(files) != 1:
+            raise BagReadError(f'{str(src)!r}: needs exactly one .mcap file, has '
+                               f'{[f.name for f in files]!r}')
+        f = files[0]
+    else:
+        f = src
+    if not f.is_file():
+        raise BagReadError(f'{str(f)!r}: no such storage file')
+    size = f.stat().st_size
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    messages: list[tuple[int, int, bytes]] = []
+    chunks = 0
+    end = len(MCAP_MAGIC)
+    with open(f, 'rb') as fh:
+        if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagReadError(f'{str(f)!r}: not an MCAP file (no MCAP magic)')
+        for pos, opcode, body in _scan_records(fh, size):
+            try:
+                recs: list = []
+                if opcode == Opcode.CHUNK:
+                    recs = breakup_chunk(Chunk.read(ReadDataStream(BytesIO(body))),
+                                         validate_crc=True)
+                    chunks += 1
+                elif opcode == Opcode.SCHEMA:
+                    recs = [Schema.read(ReadDataStream(BytesIO(body)))]
+                elif opcode == Opcode.CHANNEL:
+                    recs = [Channel.read(ReadDataStream(BytesIO(body)))]
+                elif opcode == Opcode.DATA_END:
+                    end = pos + 9 + len(body)
+                    break
+            except (McapError, ValueError, EOFError, IndexError) as exc:
+                if opcode == Opcode.CHUNK:
+                    break  # a damaged chunk: keep what came before
+                raise BagReadError(f'{str(f)!r}: damaged record at byte {pos} '
+                                   f'({_one_line(exc)})') from None
+            for r in recs:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    channels[r.id] = r
+                elif isinstance(r, Message):
+                    messages.append((r.channel_id, r.log_time, r.data))
+            end = pos + 9 + len(body)
+    frames: dict[str, Any] = {}
+    for cid, _t, data in messages:
+        name = channels[cid].topic if cid in channels else None
+        if name in (t.name for t in tp.DESCRIPTION_TOPICS) and name not in frames:
+            try:
+                frames[name] = decode(name, data)
+            except wire.WireError:
+                continue
+    plant = frames.get(tp.PLANT_DESCRIPTION.name)
+    desc = None
+    if plant is not None:
+        desc = run_description(plant, frames.get(tp.CONTROLLER_DESCRIPTION.name),
+                               frames.get(tp.NN_DESCRIPTION.name))
+    w = RunBagWriter(dst, desc, recorder=recorder, compression=compression)
+    with w:
+        for ch in channels.values():
+            if ch.topic in TOPICS_BY_NAME:
+                qos = ch.metadata.get('offered_qos_profiles')
+                w.add_topic(ch.topic, [qos] if qos else ())
+        for cid, _t, data in messages:
+            name = channels[cid].topic if cid in channels else None
+            if name not in TOPICS_BY_NAME:
+                continue
+            try:
+                w.write_raw(name, data)
+            except (SampleOrderError, ValueError, wire.WireError):
+                w.count('ignored', name)
+        w.extra.update({'recovered_from': str(src), 'chunks': chunks,
+                        'lost_bytes': size - end})
+        w.close('recovered')
+    return RecoveredBag(dst, src, chunks, sum(w.counts.values()), w.complete_samples,
+                        w.n_samples, size - end, 'recovered')
+
+
+def bag_info(path: str | Path) -> dict:
+    """What ``scripts/bag.py info`` shows, as plain data (from ``metadata.yaml`` and the
+    MCAP summary): files, size, storage, duration, start and end, message count, topics
+    with type, count and serialization format, the run's description and status."""
+    p = Path(path)
+    f = check_bag(p)
+    meta = bag_metadata(p)
+    start = int(meta.get('starting_time', {}).get('nanoseconds_since_epoch', 0))
+    dur = int(meta.get('duration', {}).get('nanoseconds', 0))
+    custom = meta.get('custom_data') or {}
+
+    def js(key):
+        try:
+            return json.loads(custom[key]) if key in custom else None
+        except (TypeError, json.JSONDecodeError):
+            return None
+
+    try:
+        mc = inspect_mcap(f)
+    except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged file
+        raise BagReadError(f'{str(f)!r}: cannot read the MCAP summary '
+                           f'({_one_line(exc)})') from None
+    st = mc.get('statistics') or {}
+    topics = [{'name': t['topic_metadata']['name'], 'type': t['topic_metadata']['type'],
+               'count': int(t['message_count']),
+               'serialization_format': t['topic_metadata'].get('serialization_format', ''),
+               'type_description_hash': t['topic_metadata'].get('type_description_hash')}
+              for t in meta.get('topics_with_message_count') or []]
+    return {
+        'path': str(p),
+        'files': list(meta['relative_file_paths']),
+        'size_bytes': sum((p / x).stat().st_size for x in meta['relative_file_paths']),
+        'storage_identifier': meta.get('storage_identifier'),
+        'ros_distro': meta.get('ros_distro'),
+        'duration_ns': dur,
+        'start_ns': start,
+        'end_ns': start + dur,
+        'message_count': int(meta.get('message_count', 0)),
+        'chunk_count': st.get('chunk_count'),
+        'compression': sorted({c for c in mc.get('chunk_compressions', ())}),
+        'topics': topics,
+        'run_id': js(KEY_RUN_ID),
+        'scenario': js(KEY_SCENARIO),
+        'controller_kind': (js(KEY_CONTROLLER) or {}).get('kind'),
+        'nn': (js(KEY_NN_CONFIG) or {}).get('name') if js(KEY_NN_CONFIG) else 'off',
+        'run': js(KEY_RUN),
+    }
+
+
+def _fmt_time(ns: int) -> str:
+    import datetime
+    t = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.UTC)
+    return f'{t.strftime("%b %d %Y %H:%M:%S.%f")[:-3]} ({ns / 1e9:.9f})'
+
+
+def format_bag_info(info: dict) -> str:
+    """``info`` laid out the way ``ros2 bag info`` prints a bag (then the run)."""
+    def size(n: int) -> str:
+        for unit in ('B', 'KiB', 'MiB', 'GiB'):
+            if n < 1024 or unit == 'GiB':
+                return f'{n:.1f} {unit}' if unit != 'B' else f'{n} B'
+            n /= 1024
+        return str(n)  # pragma: no cover
+
+    lines = [
+        f'Files:             {info["files"][0] if info["files"] else ""}',
+        *(f'                   {x}' for x in info['files'][1:]),
+        f'Bag size:          {size(info["size_bytes"])}',
+        f'Storage id:        {info["storage_identifier"]}',
+        f'ROS Distro:        {info["ros_distro"]}',
+        f'Duration:          {info["duration_ns"] / 1e9:.9f}s',
+        f'Start:             {_fmt_time(info["start_ns"])}',
+        f'End:               {_fmt_time(info["end_ns"])}',
+        f'Messages:          {info["message_count"]}',
+        f'Chunks:            {info["chunk_count"]}'
+        + (f' ({", ".join(info["compression"])})' if info['compression'] else ''),
+    ]
+    w_name = max((len(t['name']) for t in info['topics']), default=0)
+    w_type = max((len(t['type']) for t in info['topics']), default=0)
+    for i, t in enumerate(info['topics']):
+        head = 'Topic information: ' if i == 0 else '                   '
+        lines.append(f'{head}Topic: {t["name"]:<{w_name}} | Type: {t["type"]:<{w_type}} | '
+                     f'Count: {t["count"]} | Serialization Format: '
+                     f'{t["serialization_format"]}')
+    if not info['topics']:
+        lines.append('Topic information: ')
+    run = info['run'] or {}
+    sc = info['scenario']
+    lines.append(f'Run:               {info["run_id"]}' if info['run_id'] else
+                 'Run:               (no run)')
+    if sc is not None:
+        desc = ', '.join(f'{k} {sc[k]}' for k in ('plant_model', 'amplitude_um', 'disturbance',
+                                                  'duration_s', 'ts_s') if k in sc)
+        lines.append(f'Scenario:          {desc}')
+        lines.append(f'Controller / NN:   {info["controller_kind"]} / {info["nn"]}')
+    lines.append(f'Status:            {run.get("status")} ({run.get("samples")} of '
+                 f'{run.get("expected_samples")} samples; recorder {run.get("recorder")})')
+    return '\n'.join(lines)
+
+
+def bag_main(argv: list[str] | None = None) -> int:
+    """``bag.py info BAG [--json P] | recover BAG --out NEW``; returns the exit code."""
+    import sys
+    import time
+
+    from hdd_sim.cli import OneLineParser, check_output_path
+    p = OneLineParser(prog='bag.py', description='Inspect and recover rosbag2 MCAP bags of '
+                      'servo runs, in the manner of ros2 bag.')
+    sub = p.add_subparsers(dest='command', required=True, metavar='{info,recover}')
+    pi = sub.add_parser('info', help='topics, counts, duration, the run and its status')
+    pi.add_argument('bag', type=Path, metavar='BAG')
+    pi.add_argument('--json', type=Path, metavar='PATH', help='also write the info as JSON')
+    pr = sub.add_parser('recover', help='rebuild a finalised bag from an unfinished one')
+    pr.add_argument('bag', type=Path, metavar='BAG')
+    pr.add_argument('--out', type=Path, metavar='NEW_BAG', required=True,
+                    help='the new bag directory (must not exist)')
+    pr.add_argument('--compression', choices=COMPRESSIONS, default='none')
+    for sp in (pi, pr):
+        sp.error = p.error  # one line, prog bag.py
+    args = p.parse_args(argv)
+    if args.command == 'info':
+        if args.json is not None:
+            check_output_path(p, '--json', args.json, suffixes=('.json',))
+        try:
+            info = bag_info(args.bag)
+        except BagReadError as exc:
+            p.error(str(exc))
+        print(format_bag_info(info))
+        if args.json is not None:
+            args.json.write_text(json.dumps(info, indent=2) + '\n')
+        return 0
+    try:
+        check_new_bag_path(args.out)
+    except BagPathError as exc:
+        p.error(f'--out: {exc}')
+    t0 = time.monotonic()
+    try:
+        r = recover_bag(args.bag, args.out, compression=args.compression)
+    except (BagReadError, BagPathError) as exc:
+        p.error(str(exc))
+    except OSError as exc:
+        sys.stderr.write(f'bag.py: error: {_one_line(exc)}\n')
+        return 1
+    print(f'recovered {r.samples} of {r.expected_samples} samples ({r.messages} messages, '
+          f'{r.chunks} whole chunks; {r.lost_bytes} bytes after them dropped) from '
+          f'{r.source} into {r.path} in {time.monotonic() - t0:.2f} s')
+    return 0

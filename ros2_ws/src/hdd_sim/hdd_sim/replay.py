@@ -816,8 +816,10 @@ def main(argv: list[str] | None = None) -> int:
                    help='wall seconds to wait for the NN node / each acknowledgement or '
                         'sample (default 30)')
     args = p.parse_args(argv)
-    if not (args.bag / 'metadata.yaml').is_file():
-        p.error(f'not a rosbag2 bag directory (no metadata.yaml): {str(args.bag)!r}')
+    try:  # unfinished, missing, empty, truncated: one line, exit 2, before anything starts
+        hbag.check_bag(args.bag)
+    except hbag.BagReadError as exc:
+        p.error(str(exc))
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         p.error(f'--rate must be positive and finite, got {args.rate!r}')
     for flag in ('timeout', 'wait_timeout'):
@@ -832,6 +834,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f'--domain-id must lie in [0, 232], got {args.domain_id}')
     try:
         rec = hbag.read_bag(args.bag, topics=())
+    except hbag.BagReadError as exc:  # unfinished, missing, empty, truncated
+        p.error(str(exc))
     except (ValueError, KeyError) as exc:
         p.error(f'{str(args.bag)!r}: {exc}')
     if rec.scenario is None:
