@@ -17,6 +17,14 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <!-- bag code (hdd_sim.bag): rosdep keys where rosdep has one; the pip names (pinned in
+       requirements.txt) otherwise. -->
+  <exec_depend>python3-yaml</exec_depend>          <!-- PyYAML: metadata.yaml, rosbag2 record -->
+  <exec_depend>python3-ruamel.yaml</exec_depend>   <!-- ruamel.yaml: writes metadata.yaml -->
+  <exec_depend>python3-zstandard</exec_depend>     <!-- zstandard: zstd chunks (mcap writer) -->
+  <exec_depend>python3-lz4</exec_depend>           <!-- lz4: rosbags' MCAP reader imports it -->
+  <!-- No rosdep keys: pip install rosbags==0.11.9 (writer QoS, AnyReader),
+       mcap==1.6.0 (writer, readers), mcap-ros2-support==0.6.0 (decoder). -->
 
   <test_depend>python3-pytest</test_depend>
 

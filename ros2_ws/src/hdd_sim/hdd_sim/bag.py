@@ -1455,7 +1455,8 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
     BagPathError
         ``out`` exists (or its parent does not).
     BagReadError
-        The source has no ``.mcap`` file, or it is not an MCAP file.
+        The source has no ``.mcap`` file, it is not an MCAP file, or no whole chunk with a
+        message survived (nothing is created then).
     """
     from io import BytesIO
 
@@ -1467,6 +1468,8 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
 
     src = Path(source)
     dst = check_new_bag_path(out)
+    if not src.exists():
+        raise BagReadError(f'{str(src)!r}: no such bag directory')
     if src.is_dir():
         try:
             info = bag_metadata(src)
@@ -1517,6 +1520,8 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
                 elif isinstance(r, Message):
                     messages.append((r.channel_id, r.log_time, r.data))
             end = pos + 9 + len(body)
+    if not messages:
+        raise BagReadError(f'{str(f)!r}: no whole chunk with a message; nothing to recover')
     frames: dict[str, Any] = {}
     for cid, _t, data in messages:
         name = channels[cid].topic if cid in channels else None
