@@ -184,6 +184,48 @@ def test_the_loop_waits_for_a_stalled_recorder(domain, procs, tmp_path):
         _fake_values_match(rec, fp, sc.n_steps)
 
 
+def test_sigkill_mid_run_loses_at_most_one_chunk_and_recovers(domain, procs, tmp_path):
+    """SIGKILL the recorder mid-run (chunks of 50 samples): the bag is unfinished and refused
+    by the readers; recovered, it holds a prefix of the run, equal to what was sent, missing
+    at most one chunk's worth of the samples the plant had acknowledged."""
+    sc = StepScenario(nn='paper-sim', duration_s=0.08)  # 800 samples
+    chunk_s = 0.005
+    per_chunk = round(chunk_s / sc.ts_s)
+    path = tmp_path / 'run'
+    rec_proc = start(recorder_command(path, timeout_s=120, chunk_duration_s=chunk_s))
+    procs.append(rec_proc)
+    fp = FakePlant(sc)
+    try:
+        fp.handshake(timeout=120)
+        for k in range(sc.n_steps):
+            fp.step(k, timeout=120)
+            if k == 576:  # ack(575) is in: a sample in the middle of a chunk
+                break
+        rec_proc.send_signal(signal.SIGKILL)
+        rec_proc.wait(timeout=60)
+        acked = fp.acks[-1] + 1
+    finally:
+        fp.close()
+    assert rec_proc.returncode == -signal.SIGKILL
+    assert acked >= 576 and fp.acks == list(range(acked))
+    assert not (path / 'metadata.yaml').exists()
+    for read in READERS:
+        with pytest.raises(hbag.UnfinishedBagError, match='scripts/bag.py recover'):
+            read(path)
+    r = hbag.recover_bag(path, tmp_path / 'recovered')
+    lost = acked - r.samples
+    # plant_truth(k-1) arrives after measurement(k): a chunk boundary splits one sample
+    assert 0 <= lost <= per_chunk + 1, (acked, r.samples)
+    for read in READERS:
+        rec = read(r.path)
+        assert rec.run['status'] == 'recovered' and rec.run['samples'] == r.samples
+        assert hbag.check_run(rec) == []
+        assert rec.run_id == fp.run_id and rec.scenario == sc
+        assert rec.nn_config == fp.nn_config
+        assert len(rec.messages[tp.RECORDER_ACK.name]) == r.samples
+        _fake_values_match(rec, fp, r.samples)
+
+
 def test_sigint_mid_run_leaves_a_finalised_bag(domain, procs, tmp_path):
     sc = StepScenario(nn='paper-sim', duration_s=0.06)
     path = tmp_path / 'run'

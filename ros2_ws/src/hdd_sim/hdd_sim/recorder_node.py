@@ -112,7 +112,10 @@ def _yaml_str(value: str) -> str:
 
 def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
                         run_id: str | None = None, timeout_s: float | None = None,
-                        startup_timeout_s: float | None = None) -> list[str]:
+                        startup_timeout_s: float | None = None,
+                        chunk_duration_s: float | None = None,
+                        chunk_size_bytes: int | None = None,
+                        compression: str | None = None) -> list[str]:
     """``--ros-args`` parameter overrides (``['-p', 'name:=value', ...]``) of a recorder.
 
     Parameters
@@ -132,6 +135,9 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         node's, 30 s).
     startup_timeout_s : float, optional
         Seconds to wait for the run to start (default: the node's, 120 s).
+    chunk_duration_s, chunk_size_bytes, compression : optional
+        The bag's MCAP chunking (default: the node's, 100 ms of simulated time, 1 MiB,
+        ``'none'``); see :class:`hdd_sim.bag.McapBagStorage`.
     """
     p = {'bag_path': _yaml_str(str(bag_path))}
     if run_id:
@@ -150,6 +156,12 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         p['timeout_s'] = repr(float(timeout_s))
     if startup_timeout_s is not None:
         p['startup_timeout_s'] = repr(float(startup_timeout_s))
+    if chunk_duration_s is not None:
+        p['chunk_duration_s'] = repr(float(chunk_duration_s))
+    if chunk_size_bytes is not None:
+        p['chunk_size_bytes'] = str(int(chunk_size_bytes))
+    if compression is not None:
+        p['compression'] = _yaml_str(compression)
     out: list[str] = []
     for k, v in p.items():
         out += ['-p', f'{k}:={v}']
@@ -159,7 +171,7 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
 def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
                      run_id: str | None = None, timeout_s: float | None = None,
                      startup_timeout_s: float | None = None,
-                     python: str | None = None) -> list[str]:
+                     python: str | None = None, **storage: Any) -> list[str]:
     """argv of a recorder process (``python -m hdd_sim.recorder_node ...``).
 
     Check the path first with :func:`hdd_sim.bag.check_new_bag_path` to fail before any
@@ -171,10 +183,14 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
         See :func:`recorder_parameters`.
     python : str, optional
         Interpreter (default ``sys.executable``).
+    **storage
+        ``chunk_duration_s``, ``chunk_size_bytes``, ``compression`` (see
+        :func:`recorder_parameters`).
     """
     return [python or sys.executable, '-m', 'hdd_sim.recorder_node', '--ros-args',
             *recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
-                                 timeout_s=timeout_s, startup_timeout_s=startup_timeout_s)]
+                                 timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
+                                 **storage)]
 
 
 @dataclasses.dataclass(frozen=True)
