@@ -1,10 +1,14 @@
-"""rosbag2 MCAP bags of servo runs: writing (rosbags' own writer) and reading back into a trace.
+"""rosbag2 MCAP bags of servo runs: writing, reading back into a trace, checking, recovering.
 
 A bag of this project is a rosbag2 directory ``PATH/`` holding ``metadata.yaml`` and
 ``PATH.mcap`` (profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``, channel
-metadata ``offered_qos_profiles``, the ``rosbag2`` metadata record, message indexes and
-statistics), written by :class:`rosbags.rosbag2.Writer` so that ``ros2 bag info`` and
-``ros2 bag play`` accept it. The messages are the graph's own ``hdd_interfaces`` types; each
+metadata ``offered_qos_profiles`` and ``topic_type_hash``, the ``rosbag2`` metadata record,
+message indexes and statistics, ``ros_distro: jazzy``), written by :class:`McapBagStorage`
+with the ``mcap`` package's writer in chunks of bounded simulated duration and size, each
+written to the file when it closes, so that ``ros2 bag info`` and ``ros2 bag play`` accept it
+and a writer killed with SIGKILL loses only its open chunk (:func:`recover_bag` rebuilds a
+finalised bag from the rest; ``scripts/bag.py``: :func:`bag_main`). The messages are the
+graph's own ``hdd_interfaces`` types; each
 channel's schema is the type's ``.msg`` text (:func:`hdd_common.wire.msg_definitions`) followed
 by the definitions it depends on (``std_msgs/Header``, ``builtin_interfaces/Time``), so rosbags'
 ``AnyReader`` and ``mcap_ros2`` decode a bag without anything registered.

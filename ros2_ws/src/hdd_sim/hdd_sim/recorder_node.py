@@ -41,7 +41,11 @@ The bag is created when the run starts and finalised (MCAP summary, statistics,
 ``metadata.yaml``) on the run end, on SIGINT or SIGTERM, when the plant's publisher vanishes,
 and after ``timeout_s`` without a message of the run (``startup_timeout_s`` before the run
 starts); an existing bag path is refused with a one-line error and exit code 2 before anything
-is created.
+is created. The bag is written in MCAP chunks of at most ``chunk_duration_s`` simulated
+seconds (default 0.1) or ``chunk_size_bytes`` (default 1 MiB), each written to the file when
+it closes: an acknowledgement means the sample is in the writer (the open chunk), not on
+disk, so a SIGKILL, which allows no finalising, loses at most the open chunk, and
+``scripts/bag.py recover`` rebuilds a finalised bag from the rest.
 
 Exit codes: 0 the run was recorded completely; 130 stopped by SIGINT/SIGTERM (the bag holds
 every sample up to the stop); 1 the plant vanished, the timeout expired or the recording
