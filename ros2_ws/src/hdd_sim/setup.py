@@ -27,6 +27,7 @@ setup(
             'recorder_node = hdd_sim.recorder_node:main',
             'replay_bag = hdd_sim.replay:main',
             'analyze_bags = hdd_sim.analysis:main',
+            'servo_bag = hdd_sim.bag:bag_main',
         ],
     },
 )

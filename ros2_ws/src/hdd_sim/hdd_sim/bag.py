@@ -1452,7 +1452,9 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
     messages (:func:`hdd_common.describe.run_description`), the ``hdd_servo.run`` record says
     ``status 'recovered'`` with the samples whose every message survived; the per-topic
     ``ignored``/``foreign``/``malformed`` counts of the source, written only on finalising,
-    are lost. The source is only read.
+    are lost. Per-sample messages of a sample whose measurement was lost are dropped
+    (``extra.dropped_unmeasured``), so the result passes :func:`check_run`. The source is only
+    read.
 
     Raises
     ------
@@ -1545,16 +1547,27 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
             if ch.topic in TOPICS_BY_NAME:
                 qos = ch.metadata.get('offered_qos_profiles')
                 w.add_topic(ch.topic, [qos] if qos else ())
+        # The recorder writes messages as they are taken, topic by topic, so a chunk boundary
+        # can leave a later topic's message of sample k in the kept chunks and the
+        # measurement of k in the lost one: keep per-sample messages of measured samples only.
+        measured = sum(1 for cid, _t, _d in messages
+                       if cid in channels and channels[cid].topic == tp.MEASUREMENT.name)
+        dropped = 0
         for cid, _t, data in messages:
             name = channels[cid].topic if cid in channels else None
             if name not in TOPICS_BY_NAME:
                 continue
             try:
-                w.write_raw(name, data)
+                frame = decode(name, data)
+                k = w.sample_of(name, frame)
+                if k is not None and k >= measured:
+                    dropped += 1
+                    continue
+                w.write_raw(name, data, frame)
             except (SampleOrderError, ValueError, wire.WireError):
                 w.count('ignored', name)
         w.extra.update({'recovered_from': str(src), 'chunks': chunks,
-                        'lost_bytes': size - end})
+                        'lost_bytes': size - end, 'dropped_unmeasured': dropped})
         w.close('recovered')
     return RecoveredBag(dst, src, chunks, sum(w.counts.values()), w.complete_samples,
                         w.n_samples, size - end, 'recovered')
