@@ -475,6 +475,26 @@ def test_real_graph_bag_equals_the_in_process_run(domain, tmp_path, nn):
         assert rec.controller['kind'] == 'pid' and len(rec.controller['sos']) == 1
 
 
+def test_real_graph_with_zstd_chunks_of_10_ms(domain, tmp_path):
+    """The recorder's chunking and compression parameters on the real graph: zstd chunks of
+    100 samples (the descriptions' own chunk first), read exactly by both readers."""
+    sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.05)
+    path = tmp_path / 'run'
+    rid = new_run_id()
+    run_scenario(sc, extra=[('recorder', recorder_command(
+        path, sc, run_id=rid, compression='zstd', chunk_duration_s=0.01))],
+        wait_for_recorder=True, run_id=rid, domain_id=domain)
+    ref = simulate(sc)
+    for read in READERS:
+        rec = read(path)
+        assert rec.run['status'] == 'complete' and hbag.check_run(rec) == []
+        np.testing.assert_array_equal(rec.trace.y, ref.y)
+        np.testing.assert_array_equal(rec.trace.u_nn, ref.u_nn)
+    info = hbag.inspect_mcap(path)
+    assert info['chunk_compressions'] == {'zstd'}
+    assert info['statistics']['chunk_count'] == 1 + sc.n_steps // 100
+
+
 def test_spinstand_graph_is_recorded_like_a_section5_run(domain, tmp_path):
     """A spin-stand sine run (Table 2 NN set from its parameter file) beside a recorder with
     only bag_path: the bag holds the SpinStandScenario and what the nodes ran, and its trace
