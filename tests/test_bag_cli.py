@@ -250,9 +250,15 @@ def damaged(tmp_path_factory):
     return _damaged(tmp), tmp
 
 
-@pytest.mark.parametrize('kind', ['truncated', 'empty', 'missing', 'garbage', 'badyaml',
-                                  'notrosbag2'])
-@pytest.mark.parametrize('tool', ['analyze', 'analyze-mcap', 'replay', 'info', 'recover'])
+_KINDS = ('truncated', 'empty', 'missing', 'garbage', 'badyaml', 'notrosbag2')
+# recover reads the MCAP records themselves: a cut file or one beside a broken metadata.yaml
+# is recovered (tested elsewhere), not refused.
+_DAMAGED_CASES = [(kind, tool) for tool in ('analyze', 'analyze-mcap', 'replay', 'info', 'recover')
+                  for kind in _KINDS
+                  if not (tool == 'recover' and kind in ('truncated', 'badyaml', 'notrosbag2'))]
+
+
+@pytest.mark.parametrize('kind, tool', _DAMAGED_CASES)
 def test_damaged_bags_give_one_line_and_exit_2(damaged, kind, tool):
     bags, tmp = damaged
     bag = bags[kind]
@@ -261,8 +267,6 @@ def test_damaged_bags_give_one_line_and_exit_2(damaged, kind, tool):
             'replay': ['replay.py', str(bag)],
             'info': ['bag.py', 'info', str(bag)],
             'recover': ['bag.py', 'recover', str(bag), '--out', str(tmp / f'r_{kind}')]}[tool]
-    if tool == 'recover' and kind in ('truncated', 'badyaml', 'notrosbag2'):
-        pytest.skip('recover reads the MCAP records: a cut or well-formed file is recovered')
     before = _digest(bag)
     r = _run(str(SCRIPTS / argv[0]), *argv[1:], cwd=tmp)
     lines = r.stderr.strip().splitlines()
