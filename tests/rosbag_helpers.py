@@ -51,27 +51,12 @@ PY = sys.executable
 
 @contextlib.contextmanager
 def ros_domain() -> Iterator[int]:
-    """Reserve a unique ROS domain id and export it, localhost discovery only.
+    """Reserve a unique ROS domain id and export it, localhost discovery only (replay's own
+    :func:`hdd_sim.replay.replay_domain`)."""
+    from hdd_sim.replay import replay_domain
 
-    Uses :func:`hdd_sim.graph.reserve_domain_id` (the coordinator's port scheme; unlike
-    ``domain_coordinator.domain_id`` it does not swallow exceptions of the block).
-    """
-    from hdd_sim.graph import reserve_domain_id
-
-    old = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                          'ROS_LOCALHOST_ONLY')}
-    with reserve_domain_id() as did:
-        os.environ['ROS_DOMAIN_ID'] = str(did)
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        os.environ.pop('ROS_LOCALHOST_ONLY', None)
-        try:
-            yield did
-        finally:
-            for k, v in old.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+    with replay_domain() as did:
+        yield did
 
 
 def start(argv: list[str], **kw) -> subprocess.Popen:
