@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import signal
 import threading
 
@@ -337,11 +338,13 @@ def test_a_drive_that_fails_mid_run_leaves_a_bag_that_says_so(domain, tmp_path):
         listener.close()
     assert rc == 1
     line = _one_error_line(err)
-    assert line.startswith('replay.py: error: timeout: no message on /hdd/u_nn')
+    # The node publishes u_nn then nn_state each step: SIGSTOP can land between the two.
+    timeout = re.compile(r'timeout: no message on /hdd/(u_nn, /hdd/nn_state|u_nn|nn_state) for step \d+ ')
+    assert line.startswith('replay.py: error: ') and timeout.match(line[len('replay.py: error: '):])
     for read in (hbag.read_bag, hbag.read_bag_mcap):
         rec = read(out)
         assert rec.run['status'] == 'error' and rec.open_loop
-        assert rec.run['extra']['error'].startswith('timeout: no message on /hdd/u_nn')
+        assert timeout.match(rec.run['extra']['error'])
         assert 100 <= rec.run['samples'] < sc.n_steps
     arc, aout, aerr = stop(start([*ANALYZE, str(out)]), 60)
     assert arc == 1 and aout == ''
