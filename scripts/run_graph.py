@@ -7,7 +7,11 @@ scenario (sine, step or d = 0 demand; spin-stand plant with the disk disturbance
 controller, a Table 2 NN set), the one ``hdd_sim.spinstand.loops.stepwise_run`` computes in
 process. The trace is built from the values that crossed the wire. The nodes run on a private
 ROS_DOMAIN_ID with localhost discovery; every process is stopped on success, on failure and on
-Ctrl-C/SIGTERM. Exit status: 0 success, 1 a node failed, 2 usage error, 130 interrupted.
+Ctrl-C/SIGTERM. ``--hosts netns`` (root only) runs each node and the recorder in a network
+namespace of its own, as separate hosts joined by a private bridge, DDS over UDPv4 only,
+discovering each other by multicast (``--discovery subnet``) or static peers (``static``); every
+namespace is removed at the end (``hdd_sim.netns``, ``docs/deployment.md``). Exit status: 0
+success, 1 a node failed (or the namespaces could not be made), 2 usage error, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from pathlib import Path
 
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
+from hdd_sim import netns
 from hdd_sim.analysis import format_spinstand, spinstand_metrics
 from hdd_sim.bag import BagPathError, check_new_bag_path
 from hdd_sim.cli import (
@@ -139,6 +144,13 @@ def main(argv: list[str] | None = None) -> int:
                         'domain with another plant). Default: reserve a free one')
     g.add_argument('--log-dir', type=Path, metavar='DIR',
                    help="keep the nodes' output, parameter file and trace here")
+    g.add_argument('--hosts', choices=('local', 'netns'), default='local',
+                   help="'local': every process on this host, localhost discovery (default); "
+                        "'netns': each node and the recorder in a network namespace of its own "
+                        '(needs root), DDS over UDPv4 between them')
+    g.add_argument('--discovery', choices=('subnet', 'static'),
+                   help="with --hosts netns: 'subnet' (multicast on the bridge, default) or "
+                        "'static' (ROS_STATIC_PEERS, multicast off)")
     g.add_argument('--bag', type=Path, metavar='PATH',
                    help='record the run into a new rosbag2 MCAP bag directory (refused if it '
                         'exists); the recorder joins the lockstep, so no sample is dropped')
@@ -158,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f'--{flag.replace("_", "-")} must be positive, got {getattr(args, flag)}')
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error(f'--domain-id must lie in [0, 232], got {args.domain_id}')
+    if args.discovery is not None and args.hosts != 'netns':
+        p.error('--discovery: only with --hosts netns')
     if args.bag is not None:
         try:
             check_new_bag_path(args.bag)  # before any process starts
@@ -175,6 +189,21 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'run_graph.py: error: --domain-id {args.domain_id} is reserved by '
                       'another run on this machine', file=sys.stderr)
                 return 1
+        try:
+            if args.hosts == 'netns':
+                why = netns.unavailable()
+                if why is not None:
+                    print(f'run_graph.py: error: --hosts netns: {why}', file=sys.stderr)
+                    return 1
+                netns.sweep_stale()
+                graph_kw['placement'] = stack.enter_context(
+                    netns.NetnsHosts(discovery=args.discovery or 'subnet'))
+        except netns.NetnsError as exc:
+            print(f'run_graph.py: error: --hosts netns: {exc}', file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print('run_graph.py: interrupted; every namespace was removed', file=sys.stderr)
+            return 130
         return _run(args, scenario, graph_kw)
 
 
@@ -202,7 +231,9 @@ def _run(args, scenario, graph_kw) -> int:
     odd = {kind: sum(s[kind].values()) for kind in ('ignored', 'foreign', 'malformed')}
     print(f"graph: run {s['run_id']}, {s['samples']} samples in {s['loop_wall_s']:.2f} s, "
           f"{s['step_us']:.0f} us/sample, messages ignored {odd['ignored']}, foreign "
-          f"{odd['foreign']}, malformed {odd['malformed']}, ROS_DOMAIN_ID={run.domain_id}")
+          f"{odd['foreign']}, malformed {odd['malformed']}, ROS_DOMAIN_ID={run.domain_id}"
+          + (f", hosts netns ({graph_kw['placement'].discovery} discovery)"
+             if 'placement' in graph_kw else ''))
     if args.bag is not None:
         print(f'bag: {args.bag}')
     return 0

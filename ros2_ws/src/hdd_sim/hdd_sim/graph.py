@@ -34,7 +34,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from hdd_common.describe import new_run_id
 from hdd_common.scenario import StepScenario
@@ -54,6 +54,17 @@ NODES: dict[str, tuple[str, str]] = {
 """Node name (the key of its parameter file section) -> (package, executable)."""
 
 EXIT_INTERRUPTED = 130
+
+
+class Placement(Protocol):
+    """Where a graph process runs (e.g. :class:`hdd_sim.netns.NetnsHosts`, one network
+    namespace per node): a command wrapper and environment overrides per process name."""
+
+    def wrap(self, name: str, argv: Sequence[str]) -> list[str]:
+        """The command line that runs ``argv`` for process ``name`` in its place."""
+
+    def environment(self, name: str) -> Mapping[str, str]:
+        """Variables set on top of the graph's environment (e.g. DDS discovery) for ``name``."""
 
 
 class GraphError(RuntimeError):
@@ -281,6 +292,9 @@ class NodeGraph:
         Base environment (default ``os.environ``).
     stop_timeout_s : float
         Grace time after SIGINT and again after SIGTERM before the next signal.
+    placement : Placement, optional
+        Run each process where this says (its command wrapped, its environment extended);
+        default: here, with the localhost environment of :func:`ros_environment`.
 
     Examples
     --------
@@ -290,13 +304,15 @@ class NodeGraph:
     """
 
     def __init__(self, domain_id: int | None = None, log_dir: str | Path | None = None,
-                 env: Mapping[str, str] | None = None, stop_timeout_s: float = 5.0) -> None:
+                 env: Mapping[str, str] | None = None, stop_timeout_s: float = 5.0,
+                 placement: Placement | None = None) -> None:
         self._want_domain = domain_id
         self.domain_id: int | None = domain_id
         self._log_dir_arg = Path(log_dir) if log_dir is not None else None
         self.log_dir: Path | None = None
         self._base_env = env
         self.stop_timeout_s = stop_timeout_s
+        self.placement = placement
         self._procs: dict[str, _Proc] = {}
         self._stack = contextlib.ExitStack()
         self.result: GraphResult | None = None
@@ -354,6 +370,9 @@ class NodeGraph:
         if name in self._procs:
             raise GraphError(f'a process named {name!r} is already part of the graph')
         full_env = self.env
+        if self.placement is not None:
+            full_env.update(self.placement.environment(name))
+            argv = self.placement.wrap(name, argv)
         full_env.update(env or {})
         out = self.log_dir / f'{name}.out'
         err = self.log_dir / f'{name}.err'
@@ -573,7 +592,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  extra: Sequence[tuple[str, Sequence[str]]] = (),
                  wait_for_recorder: bool = False, record_weights: bool = False,
                  executables: Mapping[str, str | Path] | None = None,
-                 run_id: str | None = None) -> GraphRun:
+                 run_id: str | None = None, placement: Placement | None = None) -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -605,6 +624,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     run_id : str, optional
         The run's id (default: a fresh UUID): the plant announces it and the controller and
         NN join that run only; give a recorder in ``extra`` the same id.
+    placement : Placement, optional
+        Where each process runs (see :class:`NodeGraph`), e.g. one network namespace each.
 
     Raises
     ------
@@ -615,7 +636,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     """
     if wall_timeout_s is None:
         wall_timeout_s = startup_timeout_s + 120.0 + scenario.n_steps * 0.01
-    with NodeGraph(domain_id=domain_id, log_dir=log_dir) as g:
+    with NodeGraph(domain_id=domain_id, log_dir=log_dir, placement=placement) as g:
         trace_path = g.log_dir / 'trace.npz'
         params = scenario_parameters(scenario, substeps=substeps, trace_path=trace_path,
                                      timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
