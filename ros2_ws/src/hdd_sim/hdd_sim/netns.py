@@ -18,10 +18,12 @@ environment of the chosen discovery mode (:data:`DISCOVERY_MODES`):
 
 * ``subnet``: ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, participants find each other by RTPS
   multicast (SPDP on 239.255.0.1) over the bridge;
-* ``static``: ``ROS_STATIC_PEERS`` set to the other hosts' addresses and
-  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``OFF`` disables the static peers as well in
-  rmw_fastrtps), with multicast switched off on every eth0, so only unicast to the listed
-  peers can discover anyone (as on a network without multicast).
+* ``static``: ``ROS_STATIC_PEERS`` set to the other hosts' addresses, and the bridge forwards
+  no multicast (``mcast_flood off`` on every port, snooping off), so only unicast to the
+  listed peers can discover anyone, as on a network without multicast (tested: without the
+  peers nothing is discovered). The range stays ``SUBNET``: with
+  ``LOCALHOST`` rmw_fastrtps (Jazzy) installs its own transports, shared memory included,
+  ignoring ``FASTDDS_BUILTIN_TRANSPORTS``; with ``OFF`` it ignores the static peers too.
 
 Both run DDS over UDPv4 only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``): the namespaces share
 ``/dev/shm``, so Fast DDS's shared-memory transport would otherwise still connect processes of
@@ -67,16 +69,20 @@ class NetnsError(RuntimeError):
     """An ``ip`` command failed, or the harness was misused; the message is one line."""
 
 
-def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+def _run(argv: Sequence[str], check: bool = True) -> subprocess.CompletedProcess:
     try:
-        r = subprocess.run(['ip', *args], capture_output=True, text=True,
-                           timeout=IP_TIMEOUT_S, stdin=subprocess.DEVNULL)
+        r = subprocess.run(list(argv), capture_output=True, text=True, timeout=IP_TIMEOUT_S,
+                           stdin=subprocess.DEVNULL)
     except (OSError, subprocess.TimeoutExpired) as exc:
-        raise NetnsError(f"ip {' '.join(args)}: {exc}") from None
+        raise NetnsError(f"{' '.join(argv)}: {exc}") from None
     if check and r.returncode != 0:
         why = (r.stderr.strip() or r.stdout.strip()).splitlines()
-        raise NetnsError(f"ip {' '.join(args)}: {why[-1] if why else f'exit {r.returncode}'}")
+        raise NetnsError(f"{' '.join(argv)}: {why[-1] if why else f'exit {r.returncode}'}")
     return r
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return _run(['ip', *args], check=check)
 
 
 def unavailable() -> str | None:
@@ -85,8 +91,8 @@ def unavailable() -> str | None:
     It needs the ``ip`` command (iproute2), root (``ip netns add``, ``ip link``) and a kernel
     with network namespaces, veth and bridges; a probe namespace is created and deleted.
     """
-    if shutil.which('ip') is None:
-        return 'network-namespace hosts need the ip command (iproute2), not found'
+    if shutil.which('ip') is None or shutil.which('bridge') is None:
+        return 'network-namespace hosts need the ip and bridge commands (iproute2), not found'
     if os.geteuid() != 0:
         return 'network-namespace hosts need root (ip netns add, ip link), not running as root'
     probe = f'hddns{os.getpid()}x{next(_counter)}-probe'
@@ -188,7 +194,8 @@ class NetnsHosts:
     hosts : sequence of str
         Host names (each process of the graph named like a host runs in its namespace).
     discovery : {'subnet', 'static'}
-        Multicast discovery on the bridge, or static unicast peers with multicast off.
+        Multicast discovery on the bridge, or static unicast peers on a bridge that forwards
+        no multicast.
     prefix : str, optional
         Namespace prefix (default ``hddns<pid>x<n>``, unique per process and run).
 
@@ -245,11 +252,14 @@ class NetnsHosts:
             ns = h.namespace
             _ip('-n', ns, 'link', 'set', 'lo', 'up')
             _ip('-n', ns, 'addr', 'add', f'{h.address}/{NETWORK.prefixlen}', 'dev', ETH)
-            if self.discovery == 'static':
-                _ip('-n', ns, 'link', 'set', ETH, 'multicast', 'off')
             _ip('-n', ns, 'link', 'set', ETH, 'up')
-            if self.discovery == 'subnet':
-                _ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', ETH)
+            _ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', ETH)
+            if self.discovery == 'static':
+                # A switch that forwards no multicast. (Host-side measures do not do it: a
+                # socket naming its interface, as Fast DDS's do, sends multicast out of it
+                # whatever the routes or the interface's multicast flag say.)
+                _run(['bridge', '-n', br, 'link', 'set', 'dev', h.bridge_port,
+                      'mcast_flood', 'off'])
 
     def close(self) -> list[str]:
         """Kill what still runs in the run's namespaces and delete them all; idempotent."""
@@ -269,13 +279,11 @@ class NetnsHosts:
     def environment(self, name: str) -> dict[str, str]:
         """The DDS environment of the process ``name``: UDPv4 only, the discovery mode."""
         host = self._host(name)
-        env = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
-        if self.discovery == 'subnet':
-            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
-        else:
-            # OFF would switch static peers off too (rmw_fastrtps, Jazzy); LOCALHOST keeps
-            # multicast on lo only, and eth0 has no multicast: the peers are the only way.
-            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        # SUBNET in both modes: with LOCALHOST rmw_fastrtps installs its own transports
+        # (shared memory included, FASTDDS_BUILTIN_TRANSPORTS ignored), with OFF it drops the
+        # static peers too. In 'static' mode the bridge drops multicast: only the peers work.
+        env = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+        if self.discovery == 'static':
             env['ROS_STATIC_PEERS'] = ';'.join(h.address for h in self.hosts.values()
                                                if h is not host)
         return env
