@@ -11,6 +11,9 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
   (measured by the plant from step 0 to the last step, without start-up and handshake);
 * ``inprocess_step_us``: :func:`hdd_sim.loop.simulate` per sample, same scenario;
+* ``--hosts netns`` (root): also ``netns_pingpong_rtt_us`` and ``netns_graph_step_us``, the
+  same two measurements with every process in a network namespace of its own (one veth-bridge
+  hop, DDS over UDPv4 only; ``hdd_sim.netns``), interleaved with the loopback ones;
 * ``--soak [N]`` (alone): N samples (default 10^6) through the graph with the streamed trace
   and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
   under 5 MB each) and ``soak_trace_equals_inprocess``;
@@ -30,6 +33,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -171,11 +175,12 @@ def _executor_peer(node, pub, inp, ping: bool, n: int, ts_s: float) -> int:
 # Measurements
 # --------------------------------------------------------------------------------------------
 
-def pingpong(n: int, executor: bool = False) -> float:
-    """Round-trip time in us of ``n`` ping-pongs between two processes."""
+def pingpong(n: int, executor: bool = False, placement=None) -> float:
+    """Round-trip time in us of ``n`` ping-pongs between two processes (placed by
+    ``placement``, e.g. in two network namespaces, if given)."""
     suffix = '-executor' if executor else ''
     me = [sys.executable, str(Path(__file__).resolve())]
-    with NodeGraph() as g:
+    with NodeGraph(placement=placement) as g:
         g.start('pong', me + ['--role', 'pong' + suffix, '--n', str(n)])
         g.start('ping', me + ['--role', 'ping' + suffix, '--n', str(n)])
         result = g.wait(timeout_s=120.0 + n * 0.01)
@@ -184,9 +189,9 @@ def pingpong(n: int, executor: bool = False) -> float:
         return json.loads(result.processes['ping'].stdout.strip().splitlines()[-1])['rtt_us']
 
 
-def graph_step(scenario: StepScenario) -> dict:
+def graph_step(scenario: StepScenario, placement=None) -> dict:
     """The plant's summary of one graph run (``step_us`` etc.)."""
-    return run_scenario(scenario).summary
+    return run_scenario(scenario, placement=placement).summary
 
 
 def inprocess_step(scenario: StepScenario) -> float:
@@ -282,6 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--soak', type=int, nargs='?', const=1_000_000, metavar='N',
                    help='only the soak: N samples (default 10^6) through the graph, RSS growth '
                         'of every node and the trace against the in-process run')
+    p.add_argument('--hosts', choices=('local', 'netns'), default='local',
+                   help="'netns' (root): also the ping-pong and the graph with every process "
+                        'in a network namespace of its own, beside the loopback figures')
+    p.add_argument('--discovery', choices=('subnet', 'static'), default='subnet',
+                   help='discovery across the namespaces (default subnet: multicast)')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -292,6 +302,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.samples < 1000 or args.repeats < 1:
         p.error('--samples must be at least 1000 and --repeats at least 1')
     check_output_path(p, '--json', args.json)
+    if args.hosts == 'netns' and args.soak is not None:
+        p.error('--hosts netns: not with --soak')
     install_sigterm_handler()
     if args.soak is not None:
         try:
@@ -312,13 +324,50 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, list[float]] = {'pingpong_rtt_us': [], 'pingpong_executor_rtt_us': [],
                                     'graph_step_us': [], 'inprocess_step_us': []}
     ignored = []
+    with contextlib.ExitStack() as stack:
+        try:
+            net = _netns_hosts(stack, args.discovery) if args.hosts == 'netns' else None
+        except (GraphError, KeyboardInterrupt) as exc:
+            print(f'bench.py: error: --hosts netns: {str(exc) or "interrupted"}', file=sys.stderr)
+            return 1
+        if net is not None:
+            runs.update({'netns_pingpong_rtt_us': [], 'netns_graph_step_us': []})
+        return _bench(args, scenario, runs, ignored, net)
+
+
+def _netns_hosts(stack: contextlib.ExitStack, discovery: str):
+    """The namespaces of ``--hosts netns`` (one per process name used here), entered on
+    ``stack``; GraphError with one line if they cannot be made."""
+    from hdd_sim import netns
+
+    why = netns.unavailable()
+    if why is not None:
+        raise GraphError(why)
+    netns.sweep_stale()
+    try:
+        return stack.enter_context(netns.NetnsHosts(
+            hosts=('plant', 'controller', 'nn', 'ping', 'pong'), discovery=discovery))
+    except netns.NetnsError as exc:
+        raise GraphError(str(exc)) from None
+
+
+def _count_odd(s: dict) -> int:
+    return sum(sum(s[kind].values()) for kind in ('ignored', 'foreign', 'malformed'))
+
+
+def _bench(args, scenario, runs, ignored, net) -> int:
     try:
         for r in range(args.repeats):
             runs['pingpong_rtt_us'].append(pingpong(args.samples))
+            if net is not None:
+                runs['netns_pingpong_rtt_us'].append(pingpong(args.samples, placement=net))
             s = graph_step(scenario)
             runs['graph_step_us'].append(s['step_us'])
-            ignored.append(sum(sum(s[kind].values()) for kind in ('ignored', 'foreign',
-                                                                    'malformed')))
+            ignored.append(_count_odd(s))
+            if net is not None:
+                s = graph_step(scenario, placement=net)
+                runs['netns_graph_step_us'].append(s['step_us'])
+                ignored.append(_count_odd(s))
             if not args.no_executor:
                 runs['pingpong_executor_rtt_us'].append(pingpong(args.samples // 4, True))
             runs['inprocess_step_us'].append(inprocess_step(scenario))
@@ -345,6 +394,10 @@ def main(argv: list[str] | None = None) -> int:
             1e6 / med['inprocess_step_us'] >= INPROCESS_SPS_TARGET,
     }
     out['inprocess_samples_per_s'] = 1e6 / med['inprocess_step_us']
+    if net is not None:
+        out['netns_graph_samples_per_s'] = 1e6 / med['netns_graph_step_us']
+        out['netns_to_loopback_rtt'] = med['netns_pingpong_rtt_us'] / med['pingpong_rtt_us']
+        out['netns_to_loopback_graph'] = med['netns_graph_step_us'] / med['graph_step_us']
     if study_s is not None:
         out['spinstand_study_s'] = study_s
         out['targets'][f'spin-stand study < {SPINSTAND_TARGET_S:g} s'] = (
@@ -356,6 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         'cpus': os.cpu_count(), 'loadavg_after': os.getloadavg(),
         'python': platform.python_version(), 'machine': platform.machine(),
         'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)'),
+        'hosts': args.hosts if net is None else f'netns ({net.discovery} discovery)',
     }
     text = json.dumps(out, indent=2)
     print(text)

@@ -1,10 +1,10 @@
 """The graph across emulated hosts: every node and the recorder in a network namespace of its
 own (``hdd_sim.netns``), DDS over UDPv4 on a private bridge.
 
-Needs root (``ip netns``, ``ip link``); elsewhere every test but the first skips with one line
-saying why. Every test checks that its namespaces are gone afterwards. No test asserts on time:
-the partitions are chosen against the timeouts (a 2 s outage under an 8 s plant timeout; an
-outage that outlasts a 2 s plant timeout), not measured.
+Needs root (``ip netns``, ``ip link``); elsewhere the tests skip with one line saying why (the
+two that need no root run anyway). Every test checks that its namespaces are gone afterwards.
+No test asserts on time: the partitions are chosen against the timeouts (a 2 s outage under a
+20 s plant timeout; an outage that outlasts a 2 s plant timeout), not measured.
 """
 
 from __future__ import annotations
@@ -205,11 +205,15 @@ def test_nn_run_across_namespaces_equals_in_process_and_bag_is_complete(hosts, t
 
 @pytest.mark.parametrize('hosts', ['static'], indirect=True)
 def test_a_partition_shorter_than_the_timeout_is_survived(hosts, tmp_path):
-    """Static peers (multicast off); the plant's link down for 2 s mid-run under an 8 s plant
-    timeout (peers 16 s, recorder 30 s): the run completes, nothing lost or applied twice."""
+    """Static peers (no multicast); the plant's link down for 2 s mid-run under a 20 s plant
+    timeout (peers 40 s, recorder 40 s): the run completes, nothing lost or applied twice.
+
+    The margin is wide because DDS repairs what the outage lost at the writers' next
+    heartbeats (Fast DDS: every 3 s), a chain of them for one sample: 0.6 to 6.6 s after the
+    link came back in measurements on a loaded machine (docs/deployment.md)."""
     sc = StepScenario(nn='paper-sim', duration_s=0.1)  # 1000 samples: well over 0.1 s
     with NodeGraph(log_dir=tmp_path / 'log', placement=hosts) as g:
-        bag = _start_recorded(g, sc, timeout_s=8.0, recorder_timeout_s=30.0)
+        bag = _start_recorded(g, sc, timeout_s=20.0, recorder_timeout_s=40.0)
         _wait_for_log(g, 'plant', 'step 0')
         # every participant exists and is matched: none maps Fast DDS shared memory
         for name in NODE_NAMES:
@@ -243,6 +247,13 @@ def test_a_partition_longer_than_the_timeout_ends_every_node(hosts, tmp_path):
     with NodeGraph(log_dir=tmp_path / 'log', placement=hosts) as g:
         bag = _start_recorded(g, sc, timeout_s=2.0, recorder_timeout_s=4.0)
         _wait_for_log(g, 'plant', 'step 0')
+        # the plant, alone on its host, listens where the RTPS port formula says
+        ss = subprocess.run(hosts.wrap('plant', ['ss', '-uln']), capture_output=True,
+                            text=True, check=True).stdout
+        listening = {int(ln.split()[3].rsplit(':', 1)[1]) for ln in ss.splitlines()[1:]}
+        ports = netns.rtps_ports(g.domain_id, 0)
+        assert {ports.spdp_multicast, ports.spdp_unicast, ports.user_unicast} <= listening, (
+            ports, listening)
         time.sleep(0.2)
         hosts.set_link('plant', False)
         res = g.wait(timeout_s=120, until=list(NODE_NAMES))
@@ -307,3 +318,13 @@ def test_run_graph_interrupted_leaves_no_namespace_or_process(netns_ok, clean_en
     for pid in pids:
         assert not Path(f'/proc/{pid}').exists() or 'Z' in Path(
             f'/proc/{pid}/stat').read_text().split()[2], pid
+
+
+def test_rtps_ports_follow_the_formula():
+    p = netns.rtps_ports(42, 3)
+    assert (p.spdp_multicast, p.user_multicast, p.spdp_unicast, p.user_unicast) == (
+        17900, 17901, 17916, 17917)
+    assert netns.rtps_ports(232).user_unicast == 65411
+    for bad in ((233, 0), (-1, 0), (0, 120)):
+        with pytest.raises(ValueError, match='must lie in'):
+            netns.rtps_ports(*bad)

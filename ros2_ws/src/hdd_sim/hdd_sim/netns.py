@@ -320,3 +320,51 @@ class NetnsHosts:
         r = _ip('-n', self._host(name).namespace, 'route', 'show', 'table', 'all')
         return [ln.strip() for ln in r.stdout.splitlines() if ln.strip()]
 
+
+
+# --------------------------------------------------------------------------------------------
+# The DDS ports a firewall must let through (docs/deployment.md)
+# --------------------------------------------------------------------------------------------
+
+RTPS_PB, RTPS_DG, RTPS_PG = 7400, 250, 2
+RTPS_D0, RTPS_D1, RTPS_D2, RTPS_D3 = 0, 10, 1, 11
+MAX_UDP_DOMAIN_ID = 232
+"""The largest domain id whose ports stay below 65536 (ROS 2's limit for UDP)."""
+
+
+@dataclass(frozen=True)
+class RtpsPorts:
+    """The UDP ports of one RTPS participant (DDSI-RTPS 2.2, 9.6.1.1, default constants).
+
+    ``spdp_multicast`` (discovery, group 239.255.0.1) and ``user_multicast`` are shared by
+    every participant of the domain; ``spdp_unicast`` and ``user_unicast`` belong to the
+    participant with id ``participant_id`` (0 for the first process of a host, 1 for the
+    second, ...).
+    """
+
+    domain_id: int
+    participant_id: int
+    spdp_multicast: int
+    user_multicast: int
+    spdp_unicast: int
+    user_unicast: int
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.domain_id <= MAX_UDP_DOMAIN_ID:
+            raise ValueError(f'domain_id must lie in [0, {MAX_UDP_DOMAIN_ID}], '
+                             f'got {self.domain_id}')
+        if not 0 <= self.participant_id < (RTPS_DG - RTPS_D3) // RTPS_PG:
+            raise ValueError(f'participant_id must lie in [0, {(RTPS_DG - RTPS_D3) // 2}), '
+                             f'got {self.participant_id}')
+
+
+def rtps_ports(domain_id: int, participant_id: int = 0) -> RtpsPorts:
+    """The ports of participant ``participant_id`` on domain ``domain_id``::
+
+        spdp_multicast = 7400 + 250 d          user_multicast = 7401 + 250 d
+        spdp_unicast   = 7410 + 250 d + 2 p    user_unicast   = 7411 + 250 d + 2 p
+    """
+    base = RTPS_PB + RTPS_DG * domain_id
+    return RtpsPorts(domain_id, participant_id, base + RTPS_D0, base + RTPS_D2,
+                     base + RTPS_D1 + RTPS_PG * participant_id,
+                     base + RTPS_D3 + RTPS_PG * participant_id)
