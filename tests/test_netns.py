@@ -209,8 +209,8 @@ def test_a_partition_shorter_than_the_timeout_is_survived(hosts, tmp_path):
     timeout (peers 40 s, recorder 40 s): the run completes, nothing lost or applied twice.
 
     The margin is wide because DDS repairs what the outage lost at the writers' next
-    heartbeats (Fast DDS: every 3 s), a chain of them for one sample: 0.6 to 6.6 s after the
-    link came back in measurements on a loaded machine (docs/deployment.md)."""
+    heartbeats (Fast DDS: every 3 s): the loop resumed 0.02 to 2.7 s after the link came back
+    in measurements on a loaded machine (docs/deployment.md)."""
     sc = StepScenario(nn='paper-sim', duration_s=0.1)  # 1000 samples: well over 0.1 s
     with NodeGraph(log_dir=tmp_path / 'log', placement=hosts) as g:
         bag = _start_recorded(g, sc, timeout_s=20.0, recorder_timeout_s=40.0)
