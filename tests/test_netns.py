@@ -171,6 +171,20 @@ def test_multicast_crosses_the_bridge_only_in_subnet_mode(netns_ok, mode, heard)
     assert net.leftovers() == []
 
 
+def test_sweep_removes_only_the_namespaces_of_dead_runs(netns_ok):
+    dead = subprocess.Popen(['true'])
+    dead.wait()  # its pid names a run whose orchestrator is gone (SIGKILLed, say)
+    stale = f'hddns{dead.pid}x0-br'
+    subprocess.run(['ip', 'netns', 'add', stale], check=True)
+    try:
+        with netns.NetnsHosts(hosts=('a',)) as live:
+            assert stale in netns.sweep_stale()
+            assert stale not in netns.list_namespaces()
+            assert len(live.leftovers()) == 2  # this process is alive: its run stays
+    finally:
+        subprocess.run(['ip', 'netns', 'del', stale], capture_output=True)
+
+
 # --------------------------------------------------------------------------------------------
 # Bit-equal across hosts, recorded
 # --------------------------------------------------------------------------------------------
