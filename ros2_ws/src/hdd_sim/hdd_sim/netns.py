@@ -20,14 +20,16 @@ environment of the chosen discovery mode (:data:`DISCOVERY_MODES`):
   multicast (SPDP on 239.255.0.1) over the bridge;
 * ``static``: ``ROS_STATIC_PEERS`` set to the other hosts' addresses, and the bridge forwards
   no multicast (``mcast_flood off`` on every port, snooping off), so only unicast to the
-  listed peers can discover anyone, as on a network without multicast (tested: without the
-  peers nothing is discovered). The range stays ``SUBNET``: with
-  ``LOCALHOST`` rmw_fastrtps (Jazzy) installs its own transports, shared memory included,
-  ignoring ``FASTDDS_BUILTIN_TRANSPORTS``; with ``OFF`` it ignores the static peers too.
+  listed peers can discover anyone, as on a network without multicast (tried: without the
+  peers nothing is discovered). The range stays ``SUBNET``: with ``LOCALHOST`` rmw_fastrtps
+  (Jazzy) installs its own transports, shared memory included, ignoring
+  ``FASTDDS_BUILTIN_TRANSPORTS``; with ``OFF`` it ignores the static peers too.
 
-Both run DDS over UDPv4 only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``): the namespaces share
-``/dev/shm``, so Fast DDS's shared-memory transport would otherwise still connect processes of
-different "hosts"; :func:`shm_mappings` shows what a process has mapped there.
+Both run DDS over UDPv4 only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``), as between real hosts.
+The namespaces share ``/dev/shm``: with the default transports every process still opens a
+shared-memory segment there (in a check here none mapped a peer's across namespaces, on
+loopback each maps all its peers'), so the harness leaves nothing to chance.
+:func:`shm_mappings` shows what a process has mapped there.
 
 Cleanup. Every namespace of a run carries the run's prefix ``hddns<pid>x<n>`` (the creating
 process's pid and a counter), so parallel runs never collide. :meth:`NetnsHosts.close`
