@@ -5,14 +5,14 @@ the comparison with its source of an open-loop NN replay).
 
     analyze.py BAG... [--json PATH] [--plot DIR] [--window MS] [--reader rosbags|mcap]
 
-See ``docs/recording.md`` and :mod:`hdd_sim.analysis`.
+See ``docs/recording.md`` and :mod:`hdd_studies.analysis`.
 """
 
 from __future__ import annotations
 
 import sys
 
-from hdd_sim.analysis import main
+from hdd_studies.analysis import main
 
 if __name__ == '__main__':
     sys.exit(main())

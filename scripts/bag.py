@@ -7,14 +7,14 @@
 ``recover`` rebuilds a finalised bag from an unfinished one (a recorder killed with SIGKILL):
 every whole chunk, the metadata rebuilt from the recorded descriptions, run status
 ``recovered``. It never writes into the source. See ``docs/recording.md`` and
-:func:`hdd_sim.bag.recover_bag`.
+:func:`hdd_bag.bag.recover_bag`.
 """
 
 from __future__ import annotations
 
 import sys
 
-from hdd_sim.bag import bag_main
+from hdd_bag.bag import bag_main
 
 if __name__ == '__main__':
     sys.exit(bag_main())

@@ -10,7 +10,7 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   (message objects, callbacks), for comparison;
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
   (measured by the plant from step 0 to the last step, without start-up and handshake);
-* ``inprocess_step_us``: :func:`hdd_sim.loop.simulate` per sample, same scenario;
+* ``inprocess_step_us``: :func:`hdd_studies.section5.loop.simulate` per sample, same scenario;
 * ``--soak [N]`` (alone): N samples (default 10^6) through the graph with the streamed trace
   and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
   under 5 MB each) and ``soak_trace_equals_inprocess``;
@@ -38,10 +38,10 @@ import sys
 import time
 from pathlib import Path
 
+from hdd_bringup.graph import GraphError, NodeGraph, install_sigterm_handler, run_scenario
+from hdd_common.cli import OneLineParser, check_output_path
 from hdd_common.scenario import StepScenario
-from hdd_sim.cli import OneLineParser, check_output_path
-from hdd_sim.graph import GraphError, NodeGraph, install_sigterm_handler, run_scenario
-from hdd_sim.loop import simulate
+from hdd_studies.section5.loop import simulate
 
 PING, PONG = '/bench/ping', '/bench/pong'
 END_SEC = -7  # stamp of the "stop" message of the ping side
@@ -198,7 +198,7 @@ def inprocess_step(scenario: StepScenario) -> float:
 
 def spinstand_study() -> float:
     """Wall time of the default spin-stand study (no figures), s."""
-    from hdd_sim.spinstand.study import StudyConfig, run_study
+    from hdd_studies.spinstand.study import StudyConfig, run_study
 
     t0 = time.perf_counter()
     run_study(StudyConfig(), None)
@@ -227,7 +227,7 @@ def soak(n: int, poll_s: float = 0.5) -> dict:
     """
     import numpy as np
 
-    from hdd_sim.graph import load_trace, scenario_parameters, write_params_file
+    from hdd_bringup.graph import load_trace, scenario_parameters, write_params_file
 
     sc = StepScenario(nn='paper-sim', duration_s=n * 1e-4, ts_s=1e-4)
     with NodeGraph() as g:

@@ -7,14 +7,14 @@
               [--use-running-node] [--domain-id N]
 
 Runs on a private, reserved ROS_DOMAIN_ID unless --domain-id shares one. See
-``docs/recording.md`` and :mod:`hdd_sim.replay`.
+``docs/recording.md`` and :mod:`hdd_bag.replay`.
 """
 
 from __future__ import annotations
 
 import sys
 
-from hdd_sim.replay import main
+from hdd_bag.replay import main
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -13,13 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_sim.cli import OneLineParser, check_output_dir
+from hdd_common.cli import OneLineParser, check_output_dir
 
 
 def _outside_band(out: Path) -> list[str]:
     """Runs of the written study that miss the acceptance band of their paper statement."""
     from hdd_common.scenario import StepScenario
-    from hdd_sim.reproduction import StudyRun, check_claims
+    from hdd_studies.section5.reproduction import StudyRun, check_claims
 
     runs = [StudyRun(r['case'], StepScenario(amplitude_um=r['amplitude_um'],
                                              disturbance=r['disturbance'], nn=r['nn']),
@@ -46,13 +46,14 @@ def main(argv: list[str] | None = None) -> int:
           + (' (in-process)' if args.inprocess else ' through the ROS 2 graph, recorded'),
           flush=True)
     if args.inprocess:
-        from hdd_sim.reproduction import run_study
+        from hdd_studies.section5.reproduction import run_study
         run_study(args.out, progress=lambda s: print(s, flush=True),
-                  how='Runs: in-process loop (`hdd_sim.loop.simulate`), 60 ms, Ts = 0.1 ms.')
+                  how='Runs: in-process loop (`hdd_studies.section5.loop.simulate`), 60 ms, '
+                      'Ts = 0.1 ms.')
         report = args.out / 'report.md'
     else:
-        from hdd_sim.analysis import run_study_from_graph
-        from hdd_sim.graph import GraphError, install_sigterm_handler
+        from hdd_bringup.graph import GraphError, install_sigterm_handler
+        from hdd_studies.analysis import run_study_from_graph
         install_sigterm_handler()
         try:
             report = run_study_from_graph(args.out, args.bags,

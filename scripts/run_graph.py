@@ -4,7 +4,7 @@
 Section 5 (default): takes the same scenario flags as ``simulate.py`` and writes the same
 outputs (``--json``, ``--trace``, ``--plot``). ``--spinstand``: one Section 6 spin-stand
 scenario (sine, step or d = 0 demand; spin-stand plant with the disk disturbances, the Section 6
-controller, a Table 2 NN set), the one ``hdd_sim.spinstand.loops.stepwise_run`` computes in
+controller, a Table 2 NN set), the one ``hdd_studies.spinstand.loops.stepwise_run`` computes in
 process. The trace is built from the values that crossed the wire. The nodes run on a private
 ROS_DOMAIN_ID with localhost discovery; every process is stopped on success, on failure and on
 Ctrl-C/SIGTERM. Exit status: 0 success, 1 a node failed, 2 usage error, 130 interrupted.
@@ -19,19 +19,19 @@ import json
 import sys
 from pathlib import Path
 
+from hdd_bag.bag import BagPathError, check_new_bag_path
+from hdd_bringup.graph import GraphError, install_sigterm_handler, reserve_domain_id, run_scenario
+from hdd_common.cli import OneLineParser
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
-from hdd_sim.analysis import format_spinstand, spinstand_metrics
-from hdd_sim.bag import BagPathError, check_new_bag_path
-from hdd_sim.cli import (
-    OneLineParser,
+from hdd_studies.analysis import format_spinstand, spinstand_metrics
+from hdd_studies.section5.cli import (
     add_scenario_arguments,
     check_outputs,
     format_metrics,
     scenario_from_args,
     write_outputs,
 )
-from hdd_sim.graph import GraphError, install_sigterm_handler, reserve_domain_id, run_scenario
 
 SPIN = SpinStandScenario()
 # With --spinstand the shared scenario flags default to the spin stand's values.
@@ -47,7 +47,7 @@ def add_spinstand_arguments(p: argparse.ArgumentParser) -> None:
 
     The others (``--amplitude``, ``--duration``, ``--ts``, ``--step-time``, ``--disturbance``,
     ``--nn``, ``--substeps`` and the outputs) are the Section 5 flags of
-    :func:`hdd_sim.cli.add_scenario_arguments`, with spin-stand defaults.
+    :func:`hdd_studies.section5.cli.add_scenario_arguments`, with spin-stand defaults.
     """
     s = p.add_argument_group(
         'spin stand (Section 6)',
@@ -109,7 +109,7 @@ def write_spinstand_outputs(trace, sc: SpinStandScenario, args: argparse.Namespa
                             extra: dict) -> dict:
     """``--json``, ``--trace`` (the CSV of ``simulate.py``) and ``--plot`` of a spin-stand
     run; returns the metrics."""
-    from hdd_sim.loop import write_trace_csv
+    from hdd_studies.section5.loop import write_trace_csv
 
     metrics = dict(spinstand_metrics(trace, sc), **extra)
     if args.trace is not None:
@@ -118,7 +118,7 @@ def write_spinstand_outputs(trace, sc: SpinStandScenario, args: argparse.Namespa
         out = dict(metrics, scenario=dataclasses.asdict(sc))
         args.json.write_text(json.dumps(out, indent=2, allow_nan=True) + '\n')
     if args.plot is not None:
-        from hdd_sim.plotting import plot_run
+        from hdd_studies.plots import plot_run
         plot_run(trace, sc, args.plot, title=describe_spinstand(sc, sep='\n'))
     return metrics
 
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, scenario, graph_kw) -> int:
     try:
         if args.bag is not None:
-            from hdd_sim.analysis import run_recorded
+            from hdd_studies.analysis import run_recorded
             run = run_recorded(scenario, args.bag, **graph_kw)
         else:
             run = run_scenario(scenario, **graph_kw)

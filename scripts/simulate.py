@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import sys
 
+from hdd_common.cli import OneLineParser
 from hdd_nn.rbf import NonFiniteError
-from hdd_sim.cli import (
-    OneLineParser,
+from hdd_studies.section5.cli import (
     add_scenario_arguments,
     format_metrics,
     scenario_from_args,
     write_outputs,
 )
-from hdd_sim.loop import simulate
+from hdd_studies.section5.loop import simulate
 
 MAX_INPROCESS_SAMPLES = 20_000_000  # about 2 GB of trace arrays
 

@@ -16,11 +16,11 @@ import sys
 import time
 from pathlib import Path
 
+from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_plant.spinstand import PIVOT_SCALINGS
-from hdd_sim.cli import OneLineParser, check_output_dir, check_output_path
-from hdd_sim.spinstand.loops import LOOPS
-from hdd_sim.spinstand.report import json_summary, write_figures, write_report
-from hdd_sim.spinstand.study import Progress, StudyConfig, run_study
+from hdd_studies.spinstand.loops import LOOPS
+from hdd_studies.spinstand.report import json_summary, write_figures, write_report
+from hdd_studies.spinstand.study import Progress, StudyConfig, run_study
 
 QUICK = dict(n_freqs=12, refine=2, spectrum_seeds=2, step_runs=8)
 

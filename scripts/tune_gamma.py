@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import sys
 
-from hdd_sim.cli import OneLineParser
-from hdd_sim.reproduction import AMPLITUDES_UM, gamma_sweep
+from hdd_common.cli import OneLineParser
+from hdd_studies.section5.reproduction import AMPLITUDES_UM, gamma_sweep
 
 
 def _floats(p: OneLineParser, flag: str, text: str) -> list[float]:

@@ -3,7 +3,7 @@
 Every test that talks ROS gets its own ``ROS_DOMAIN_ID`` (reserved through the
 ``domain_coordinator`` port scheme, so parallel test runs on this machine never share one) with
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. Graph fixtures start nodes as real OS processes
-(:class:`hdd_sim.graph.NodeGraph`) and stop every one of them at teardown, whatever happened.
+(:class:`hdd_bringup.graph.NodeGraph`) and stop every one of them at teardown, whatever happened.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hdd_sim.graph import NodeGraph, reserve_domain_id
+from hdd_bringup.graph import NodeGraph, reserve_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

@@ -52,8 +52,8 @@ PY = sys.executable
 @contextlib.contextmanager
 def ros_domain() -> Iterator[int]:
     """Reserve a unique ROS domain id and export it, localhost discovery only (replay's own
-    :func:`hdd_sim.replay.replay_domain`)."""
-    from hdd_sim.replay import replay_domain
+    :func:`hdd_bag.replay.replay_domain`)."""
+    from hdd_bag.replay import replay_domain
 
     with replay_domain() as did:
         yield did
@@ -347,9 +347,9 @@ def graph_commands(sc: StepScenario, bag: Path | None, *, plant_timeout_s: float
     """argv of the real nodes (plant, controller, [nn,] recorder) for one scenario.
 
     The recorder gets ``bag_path`` only (plus ``recorder_args`` for
-    :func:`hdd_sim.recorder_node.recorder_command`): it records what the nodes announce.
+    :func:`hdd_bag.recorder_node.recorder_command`): it records what the nodes announce.
     """
-    from hdd_sim.recorder_node import recorder_command
+    from hdd_bag.recorder_node import recorder_command
 
     nn = sc.nn != 'off'
     rid = ['-p', f"run_id:='{run_id}'"] if run_id else []

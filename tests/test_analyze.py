@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 from rosbag_helpers import PY, start, stop
 
+from hdd_bag import bag as hbag
 from hdd_common.metrics import step_metrics
 from hdd_common.scenario import StepScenario
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim import analysis
-from hdd_sim import bag as hbag
-from hdd_sim.loop import make_nn_config, simulate, trace_metrics
-from hdd_sim.reproduction import CASES, run_study
-from hdd_sim.spinstand.loops import stepwise_run
-from hdd_sim.spinstand.measure import error_rejection_db, first_harmonic
+from hdd_studies import analysis
+from hdd_studies.section5.loop import make_nn_config, simulate, trace_metrics
+from hdd_studies.section5.reproduction import CASES, run_study
+from hdd_studies.spinstand.loops import stepwise_run
+from hdd_studies.spinstand.measure import error_rejection_db, first_harmonic
 
 ANALYZE = [PY, 'scripts/analyze.py']
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'

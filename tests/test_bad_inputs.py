@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from hdd_sim.graph import ros_environment
+from hdd_bringup.graph import ros_environment
 
 SCRIPTS = REPO / 'scripts'
 
@@ -96,19 +96,19 @@ CASES = [
      "'@TMP@/none': no such bag directory"),
     (_script('bag.py') + ['recover', '@BAG@'], 2, 'the following arguments are required: --out'),
     (_script('bag.py') + ['play', '@BAG@'], 2, "invalid choice: 'play'"),
-    (_node('hdd_sim.recorder_node') + ['-p', "bag_path:=''"], 2,
+    (_node('hdd_bag.recorder_node') + ['-p', "bag_path:=''"], 2,
      "recorder: invalid parameter bag_path=''"),
-    (_node('hdd_sim.recorder_node') + ['-p', 'bag_path:='], 2,
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:='], 2,
      "recorder: invalid parameter bag_path='': an empty value"),
-    (_node('hdd_sim.recorder_node') + ['--params-file', '@TMP@/missing.yaml'], 2,
+    (_node('hdd_bag.recorder_node') + ['--params-file', '@TMP@/missing.yaml'], 2,
      "recorder: invalid parameter file '@TMP@/missing.yaml': No such file or directory"),
-    (_node('hdd_sim.recorder_node') + ['--params-file', '@TMP@/typo.yaml'], 2,
+    (_node('hdd_bag.recorder_node') + ['--params-file', '@TMP@/typo.yaml'], 2,
      "section 'plnt' reaches no node"),
-    (_node('hdd_sim.recorder_node') + ['-p', 'bag_path:=@BAG@'], 2,
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@BAG@'], 2,
      'exists already; refusing to overwrite it'),
-    (_node('hdd_sim.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p', 'compression:=lz4'],
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p', 'compression:=lz4'],
      2, "recorder: invalid parameter compression='lz4'"),
-    (_node('hdd_sim.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
                                        'chunk_duration_s:=0.0'], 2,
      'recorder: invalid parameter chunk_duration_s=0.0'),
 ]

@@ -12,6 +12,7 @@ import pytest
 import yaml
 from rclpy.serialization import deserialize_message
 
+from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import config_to_json, to_jsonable
@@ -21,9 +22,8 @@ from hdd_common.stamps import step_to_ns, step_to_sec_nanosec
 from hdd_nn.rbf import named_config
 from hdd_plant.model import PlantParams
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim import bag as hbag
-from hdd_sim.loop import make_nn_config, simulate
-from hdd_sim.spinstand.loops import stepwise_run
+from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_studies.spinstand.loops import stepwise_run
 
 TRACE_FIELDS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat', 'pivot',
                 'pivot_velocity', 'weights')
@@ -49,7 +49,7 @@ def _three_samples() -> tuple[StepScenario, hbag.RunDescription]:
 def test_the_bags_messages_are_what_rclpy_decodes(nn_run):
     """Every message in the bag is the graph's own type: rclpy (the generated hdd_interfaces
     classes) decodes the stored bytes to the run's values."""
-    from hdd_sim.replay import raw_messages
+    from hdd_bag.replay import raw_messages
 
     sc, tr, path = nn_run
     raw = raw_messages(path)

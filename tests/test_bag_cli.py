@@ -16,12 +16,12 @@ import pytest
 from mcap.reader import make_reader
 from rosbag_helpers import REPO
 
+from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, step_to_ns
-from hdd_sim import bag as hbag
-from hdd_sim.loop import make_nn_config, simulate
+from hdd_studies.section5.loop import make_nn_config, simulate
 
 SCRIPTS = REPO / 'scripts'
 TS_S = 1e-4
@@ -39,8 +39,8 @@ import math, sys
 from hdd_common import topics as tp, wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, step_to_ns, step_to_sec_nanosec
-from hdd_sim import bag as hbag
-from hdd_sim.loop import make_nn_config, simulate
+from hdd_bag import bag as hbag
+from hdd_studies.section5.loop import make_nn_config, simulate
 sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.2)
 bag, chunk_s, kill_at = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
 tr = simulate(sc)

@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hdd_bringup.graph import NODES, run_scenario
 from hdd_common.scenario import StepScenario
-from hdd_sim.graph import NODES, run_scenario
-from hdd_sim.loop import simulate
+from hdd_studies.section5.loop import simulate
 
 WS_SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
-PACKAGES = ('hdd_interfaces', 'hdd_common', 'hdd_plant', 'hdd_controller', 'hdd_nn', 'hdd_sim')
+PACKAGES = ('hdd_interfaces', 'hdd_common', 'hdd_plant', 'hdd_controller', 'hdd_nn',
+            'hdd_bringup', 'hdd_bag', 'hdd_studies')
 
 
 @pytest.fixture(scope='module')

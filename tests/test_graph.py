@@ -19,8 +19,7 @@ import numpy as np
 import pytest
 from conftest import peer_command, script_command
 
-from hdd_common.scenario import StepScenario
-from hdd_sim.graph import (
+from hdd_bringup.graph import (
     NODES,
     GraphError,
     NodeGraph,
@@ -29,8 +28,10 @@ from hdd_sim.graph import (
     run_scenario,
     scenario_parameters,
 )
-from hdd_sim.graph import write_params_file as write_params
-from hdd_sim.loop import read_trace_csv, simulate
+from hdd_bringup.graph import write_params_file as write_params
+from hdd_common.scenario import StepScenario
+from hdd_common.trace import read_trace_csv
+from hdd_studies.section5.loop import simulate
 
 LOOP_COLUMNS = ('y', 'u_linear', 'u_nn')
 STARTUP_S = 15.0  # handshake limit of the tests that expect it to fail (discovery under load)

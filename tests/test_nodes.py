@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import yaml
 
+from hdd_bringup.graph import NODES, node_command, ros_environment
 from hdd_common.scenario import StepScenario
 from hdd_controller import controller_node
 from hdd_nn import nn_node
 from hdd_plant import plant_node
-from hdd_sim.graph import NODES, node_command, ros_environment
-from hdd_sim.loop import simulate
+from hdd_studies.section5.loop import simulate
 
 SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
 CONFIGS = {'plant': SRC / 'hdd_plant' / 'config' / 'section5.yaml',
@@ -173,7 +173,7 @@ def test_graph_from_the_parameter_files_equals_the_in_process_run(graph, tmp_pat
         graph.start_node(name, params_files=[path], params=extra)
     res = graph.wait(timeout_s=240)
     assert res.ok, res.describe()
-    from hdd_sim.graph import load_trace
+    from hdd_bringup.graph import load_trace
     tr, summary = load_trace(trace)
     ref = simulate(StepScenario(nn='paper-sim', duration_s=0.02))
     for c in ('y', 'u_linear', 'u_nn', 'f_true', 'f_hat', 'weights'):

@@ -32,6 +32,9 @@ from rosbag_helpers import (
     stop,
 )
 
+from hdd_bag import bag as hbag
+from hdd_bag.recorder_node import recorder_command
+from hdd_bringup.graph import run_scenario
 from hdd_common import topics as tp
 from hdd_common.describe import new_run_id, to_jsonable
 from hdd_common.scenario import StepScenario
@@ -40,11 +43,8 @@ from hdd_controller.linear import section6_controller
 from hdd_nn.rbf import named_config
 from hdd_plant.model import PlantParams
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim import bag as hbag
-from hdd_sim.graph import run_scenario
-from hdd_sim.loop import simulate
-from hdd_sim.recorder_node import recorder_command
-from hdd_sim.spinstand.loops import stepwise_run
+from hdd_studies.section5.loop import simulate
+from hdd_studies.spinstand.loops import stepwise_run
 
 READERS = (hbag.read_bag, hbag.read_bag_mcap)
 TRACE_FIELDS = ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat', 'pivot', 'pivot_velocity',
@@ -301,7 +301,7 @@ def test_existing_bag_path_is_refused(tmp_path, domain):
 ])
 def test_bad_parameters_give_one_line_and_exit_2(tmp_path, domain, args, text):
     path = tmp_path / 'run'
-    cmd = [PY, '-m', 'hdd_sim.recorder_node', '--ros-args', '-p', f"bag_path:='{path}'",
+    cmd = [PY, '-m', 'hdd_bag.recorder_node', '--ros-args', '-p', f"bag_path:='{path}'",
            *args]
     rc, _, err = stop(start(cmd), timeout=60)
     assert rc == 2

@@ -21,16 +21,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosbag_helpers import PY, Listener, ros_domain, start, stop
 
-from hdd_common import topics as tp
-from hdd_common import wire
-from hdd_common.describe import to_jsonable
-from hdd_common.ros import message_type, qos_for
-from hdd_common.scenario import StepScenario
-from hdd_common.stamps import step_to_ns
-from hdd_nn.rbf import named_config
-from hdd_sim import bag as hbag
-from hdd_sim.loop import make_nn_config, simulate
-from hdd_sim.replay import (
+from hdd_bag import bag as hbag
+from hdd_bag.replay import (
     config_difference,
     nn_node_command,
     nn_node_parameters,
@@ -38,6 +30,14 @@ from hdd_sim.replay import (
     resolve_config,
     sample_schedule,
 )
+from hdd_common import topics as tp
+from hdd_common import wire
+from hdd_common.describe import to_jsonable
+from hdd_common.ros import message_type, qos_for
+from hdd_common.scenario import StepScenario
+from hdd_common.stamps import step_to_ns
+from hdd_nn.rbf import named_config
+from hdd_studies.section5.loop import make_nn_config, simulate
 
 REPLAY = [PY, 'scripts/replay.py']
 ANALYZE = [PY, 'scripts/analyze.py']
@@ -339,8 +339,10 @@ def test_a_drive_that_fails_mid_run_leaves_a_bag_that_says_so(domain, tmp_path):
     assert rc == 1
     line = _one_error_line(err)
     # The node publishes u_nn then nn_state each step: SIGSTOP can land between the two.
-    timeout = re.compile(r'timeout: no message on /hdd/(u_nn, /hdd/nn_state|u_nn|nn_state) for step \d+ ')
-    assert line.startswith('replay.py: error: ') and timeout.match(line[len('replay.py: error: '):])
+    timeout = re.compile(r'timeout: no message on /hdd/(u_nn, /hdd/nn_state|u_nn|nn_state) '
+                         r'for step \d+ ')
+    prefix = 'replay.py: error: '
+    assert line.startswith(prefix) and timeout.match(line[len(prefix):])
     for read in (hbag.read_bag, hbag.read_bag_mcap):
         rec = read(out)
         assert rec.run['status'] == 'error' and rec.open_loop
@@ -412,9 +414,9 @@ def test_missing_bag_gives_one_line_and_exit_2(tmp_path):
 
 
 def test_drive_nn_reproduces_a_run_recorded_from_the_graph(tmp_path):
-    """End to end: graph + recorder (via hdd_sim.graph), then the NN replay of that bag."""
-    from hdd_sim.analysis import run_recorded
-    from hdd_sim.graph import reserve_domain_id
+    """End to end: graph + recorder (via hdd_bringup.graph), then the NN replay of that bag."""
+    from hdd_bringup.graph import reserve_domain_id
+    from hdd_studies.analysis import run_recorded
 
     sc = StepScenario(amplitude_um=1.0, nn='paper-sim', duration_s=0.02)
     path = tmp_path / 'graph_run'

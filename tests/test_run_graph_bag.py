@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
+from hdd_bag import bag as hbag
 from hdd_common.scenario import StepScenario
+from hdd_common.trace import read_trace_csv
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim import analysis
-from hdd_sim import bag as hbag
-from hdd_sim.loop import read_trace_csv, simulate
-from hdd_sim.spinstand.loops import stepwise_run
+from hdd_studies import analysis
+from hdd_studies.section5.loop import simulate
+from hdd_studies.spinstand.loops import stepwise_run
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_GRAPH = ROOT / 'scripts' / 'run_graph.py'

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hdd_common.scenario import StepScenario
-from hdd_sim.loop import read_trace_csv, simulate, trace_metrics
+from hdd_common.trace import read_trace_csv
+from hdd_studies.section5.loop import simulate, trace_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 AMPLITUDES = (0.1, 0.5, 1.0)

@@ -23,8 +23,8 @@ from hdd_plant.spinstand import (
     zoh_frequency_response,
     zoh_model,
 )
-from hdd_sim.spinstand.loops import LOOPS, batched_runs
-from hdd_sim.spinstand.measure import (
+from hdd_studies.spinstand.loops import LOOPS, batched_runs
+from hdd_studies.spinstand.measure import (
     closed_loop_poles,
     error_rejection_db,
     first_harmonic,

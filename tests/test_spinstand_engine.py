@@ -11,7 +11,7 @@ from hdd_controller.linear import PidController, PidParams, section6_controller
 from hdd_nn.rbf import RbfCompensator, named_config
 from hdd_plant.model import PlantParams, VcmPlant
 from hdd_plant.spinstand import SpinStandParams, SpinStandPlant, SpinStandScenario
-from hdd_sim.spinstand.engine import (
+from hdd_studies.spinstand.engine import (
     BatchPeng,
     BatchPid,
     BatchRbf,
@@ -19,7 +19,7 @@ from hdd_sim.spinstand.engine import (
     BatchSpinStand,
     run_batch,
 )
-from hdd_sim.spinstand.loops import batched_runs, nn_config, stepwise_run
+from hdd_studies.spinstand.loops import batched_runs, nn_config, stepwise_run
 
 TS6 = 1.0 / 33000.0
 # numpy's arctan/exp may differ from math's in the last bit; the loops stay within this.

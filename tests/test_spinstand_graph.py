@@ -2,7 +2,7 @@
 
 A Section 6 sine-excitation run (spin-stand plant with bias, friction and the seeded disk
 disturbances, the Section 6 controller, a Table 2 NN set loaded from its parameter file) on
-three real node processes equals :func:`hdd_sim.spinstand.loops.stepwise_run`; invalid
+three real node processes equals :func:`hdd_studies.spinstand.loops.stepwise_run`; invalid
 spin-stand parameters end the plant with one line and exit code 2. Every test runs on a private
 ROS domain (``conftest.py``); no test asserts on timing.
 """
@@ -17,11 +17,17 @@ import pytest
 import yaml
 from conftest import REPO, peer_command, script_command
 
+from hdd_bringup.graph import (
+    NODES,
+    node_command,
+    ros_environment,
+    run_scenario,
+    scenario_parameters,
+)
+from hdd_bringup.graph import write_params_file as write_params
+from hdd_common.trace import read_trace_csv
 from hdd_plant.spinstand import SPINSTAND_TS_S, SpinStandScenario
-from hdd_sim.graph import NODES, node_command, ros_environment, run_scenario, scenario_parameters
-from hdd_sim.graph import write_params_file as write_params
-from hdd_sim.loop import read_trace_csv
-from hdd_sim.spinstand.loops import stepwise_run
+from hdd_studies.spinstand.loops import stepwise_run
 
 LOOP_COLUMNS = ('y', 'u_linear', 'u_nn')
 # Everything but t: the wire's t_k is k Ts rounded to the nanosecond (header stamps), the

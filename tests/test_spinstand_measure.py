@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hdd_sim.spinstand.measure import (
+from hdd_studies.spinstand.measure import (
     amplitude_spectrum,
     bandwidth_3db,
     error_rejection_db,

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from hdd_nn.params_files import FILES, NODE_NAME, params_yaml
 from hdd_nn.rbf import TABLE2_NODE_SETS, named_config
-from hdd_sim.spinstand.configs import FILES, NODE_NAME, params_yaml
-from hdd_sim.spinstand.report import JSON_CONFIG_KEYS, JSON_LOOP_KEYS
-from hdd_sim.spinstand.study import StudyConfig, run_loop
+from hdd_studies.spinstand.report import JSON_CONFIG_KEYS, JSON_LOOP_KEYS
+from hdd_studies.spinstand.study import StudyConfig, run_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'scripts' / 'spinstand.py'

@@ -42,16 +42,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerGuardCondition
 
 from hdd_common import topics, wire
+from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.stamps import sec_nanosec_to_step, step_to_sec_nanosec
 
 # --------------------------------------------------------------------------------------------
 # Exit codes
 # --------------------------------------------------------------------------------------------
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_INVALID_PARAMETER = 2
-EXIT_INTERRUPTED = 130
 
 ROS_STANDARD_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 """Parameters rclpy itself declares; a parameter file may set them without an error."""
@@ -746,12 +743,12 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         check_params_files(node_name, sys.argv if args is None else args)
     except ParameterError as exc:
         _say(node_name, f'invalid {exc}')
-        return EXIT_INVALID_PARAMETER
+        return EXIT_USAGE
     try:
         rclpy.init(args=args)
     except Exception as exc:  # an unreadable parameter file or malformed --ros-args
         _say(node_name, f'invalid arguments: {" ".join(str(exc).split())}')
-        return EXIT_INVALID_PARAMETER
+        return EXIT_USAGE
     node = None
     code = EXIT_FAILURE  # for an unexpected exception, which propagates with its traceback
     try:
@@ -760,7 +757,7 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         code = node.run()
     except ParameterError as exc:
         _say(node_name, f'invalid {exc}')
-        code = EXIT_INVALID_PARAMETER
+        code = EXIT_USAGE
     except (LockstepTimeoutError, NodeError) as exc:
         _say(node_name, f'error: {exc}')
         code = EXIT_FAILURE

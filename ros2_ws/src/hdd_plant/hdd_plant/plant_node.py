@@ -41,8 +41,8 @@ from pathlib import Path
 
 from hdd_common import topics, wire
 from hdd_common.describe import new_run_id, plant_description, scenario_line
+from hdd_common.exits import EXIT_OK
 from hdd_common.ros import (
-    EXIT_OK,
     LockstepMaster,
     LockstepNode,
     NodeError,

@@ -1,6 +1,6 @@
 """The Section 6 study in simulation: sweep, spectra and step averages for every configuration.
 
-For each loop (:data:`hdd_sim.spinstand.loops.LOOPS`) three batches run on the batched engine:
+For each loop (:data:`hdd_studies.spinstand.loops.LOOPS`) three batches run on the batched engine:
 
 1. sweep + spectra: every configuration x every sweep frequency (x seeds) with a sine demand of
    ``amplitude_um``, and every configuration x ``spectrum_seeds`` with d = 0, all of one length
@@ -26,8 +26,8 @@ import numpy as np
 
 from hdd_common.metrics import step_metrics
 from hdd_plant.spinstand import PIVOT_SCALINGS
-from hdd_sim.spinstand.loops import LOOPS, batched_runs, nn_config
-from hdd_sim.spinstand.measure import (
+from hdd_studies.spinstand.loops import LOOPS, batched_runs, nn_config
+from hdd_studies.spinstand.measure import (
     amplitude_spectrum,
     bandwidth_3db,
     closed_loop_poles,

@@ -2,15 +2,16 @@
 announcements.
 
 ``scripts/analyze.py BAG... [--json PATH] [--plot DIR]`` (console script ``analyze_bags``):
-reads each bag (:func:`hdd_sim.bag.read_bag`) and labels it from what its nodes announced
+reads each bag (:func:`hdd_bag.bag.read_bag`) and labels it from what its nodes announced
 (plant model, scenario, controller kind, NN configuration name, number of nodes l and Gamma,
 or off). What it computes depends on the run:
 
 * a Section 5 run (``plant_model 'peng'``): the step metrics of
-  :func:`hdd_sim.loop.trace_metrics` (the function ``run_graph.py`` and ``simulate.py`` print);
+  :func:`hdd_studies.section5.loop.trace_metrics` (what ``run_graph.py`` and ``simulate.py``
+  print);
 * a spin-stand run (``'spinstand'``): the position error e = y - d and, for a sine demand, the
   first-harmonic error rejection over the whole periods of the second half of the run
-  (:mod:`hdd_sim.spinstand.measure`), for a step demand the step metrics;
+  (:mod:`hdd_studies.spinstand.measure`), for a step demand the step metrics;
 * an open-loop NN replay (``'replay'``, ``replay.py --drive nn``): what that run is, max
   |u_NL - recorded u_NL| and max |f_hat - recorded f_hat| against its source bag, the samples
   and the NN configuration driven -- never step metrics, since its y is the source run's.
@@ -23,9 +24,10 @@ same case (e.g. two NN configurations on the same step) get their own colours; s
 are not drawn there.
 
 :func:`report_from_bags` turns the nine bags of the Section 5 study into
-``results/sim_study/report.md`` (via :func:`hdd_sim.reproduction.write_report`), and
-:func:`bag_runner` adapts a graph runner so that :func:`hdd_sim.reproduction.run_study` takes
-every run's metrics and trace from its bag.
+``results/sim_study/report.md`` (via :func:`hdd_studies.section5.reproduction.write_report`), and
+:func:`bag_runner` adapts a graph runner so that
+:func:`hdd_studies.section5.reproduction.run_study` takes every run's metrics and trace from
+its bag.
 """
 
 from __future__ import annotations
@@ -42,10 +44,10 @@ import numpy as np
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - backend first
 
+from hdd_bag import bag as hbag  # noqa: E402
 from hdd_common import topics as tp  # noqa: E402
 from hdd_common.describe import scenario_line  # noqa: E402
 from hdd_common.scenario import StepScenario  # noqa: E402
-from hdd_sim import bag as hbag  # noqa: E402
 
 CASE_ORDER = ('nn', 'uncompensated', 'nominal')
 CASE_STYLE = {  # the paper's Fig. 3/4 line styles
@@ -124,13 +126,13 @@ def spinstand_metrics(trace, sc) -> dict:
 
     Always ``error_rms_um``, ``error_3sigma_um`` (about the mean), ``error_max_abs_um`` and
     ``steps``. Sine: ``error_rejection_db`` = 20 log10(|E| / A), E the first harmonic of e
-    (:func:`hdd_sim.spinstand.measure.first_harmonic`) over the whole periods in the second
+    (:func:`hdd_studies.spinstand.measure.first_harmonic`) over the whole periods in the second
     half of the run (from rest, the first half is the transient; NaN if no whole period
     fits), and that window. Step: the step metrics of :func:`hdd_common.metrics.step_metrics`.
     (The same as ``run_graph.py --spinstand`` prints.)
     """
     from hdd_common.metrics import step_metrics
-    from hdd_sim.spinstand.measure import error_rejection_db, first_harmonic, sigma3
+    from hdd_studies.spinstand.measure import error_rejection_db, first_harmonic, sigma3
 
     e = trace.y - trace.d
     n = e.size
@@ -159,7 +161,7 @@ def open_loop_metrics(rec: hbag.RecordedRun) -> dict:
     """What an open-loop NN replay is: samples, and max |u_NL - recorded u_NL| and max
     |f_hat - recorded f_hat| against the source bag (read again if it is still there, else
     the values the drive stored, ``compared: 'stored'``)."""
-    from hdd_sim.replay import compare_with_source
+    from hdd_bag.replay import compare_with_source
 
     d = rec.scenario_dict
     extra = rec.run.get('extra') or {}
@@ -185,7 +187,7 @@ def bag_metrics(rec: hbag.RecordedRun) -> dict:
     -------
     dict
         ``kind`` (``'step'``, ``'spinstand'`` or ``'open_loop'``); for a Section 5 run
-        :func:`hdd_sim.loop.trace_metrics` (``settling_time_s``, ``overshoot``,
+        :func:`hdd_studies.section5.loop.trace_metrics` (``settling_time_s``, ``overshoot``,
         ``steady_state_error_um``, ``steps``); for a spin-stand run
         :func:`spinstand_metrics`; for an open-loop replay :func:`open_loop_metrics`; and
         ``bag``, ``label``, ``run_id``, ``plant_model``, ``case``, ``status``, ``controller``
@@ -197,7 +199,7 @@ def bag_metrics(rec: hbag.RecordedRun) -> dict:
     AnalysisError
         See :func:`check_analysable`.
     """
-    from hdd_sim.loop import trace_metrics
+    from hdd_studies.section5.loop import trace_metrics
 
     check_analysable(rec)
     sc = rec.scenario
@@ -356,9 +358,9 @@ def analyze(paths: Sequence[str | Path], reader: str = 'rosbags'
 # --------------------------------------------------------------------------------------------
 
 def study_runs_from_bags(paths: Iterable[str | Path]) -> list:
-    """:class:`hdd_sim.reproduction.StudyRun` of each bag (case from its scenario, metrics
-    and trace from its content)."""
-    from hdd_sim.reproduction import StudyRun
+    """:class:`~hdd_studies.section5.reproduction.StudyRun` of each bag (case from its scenario,
+    metrics and trace from its content)."""
+    from hdd_studies.section5.reproduction import StudyRun
 
     out = []
     for p in paths:
@@ -392,7 +394,7 @@ def report_from_bags(paths: Sequence[str | Path], out_dir: str | Path, *,
     Path
         The report file.
     """
-    from hdd_sim.reproduction import write_report
+    from hdd_studies.section5.reproduction import write_report
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -405,8 +407,8 @@ def report_from_bags(paths: Sequence[str | Path], out_dir: str | Path, *,
 
 def bag_runner(run_graph: Callable[[StepScenario, Path], object], bag_dir: str | Path,
                name: Callable[[StepScenario], str] | None = None):
-    """A :data:`hdd_sim.reproduction.Runner` that runs each scenario through the graph with
-    a recorder and returns the metrics and trace read back from its bag.
+    """A :data:`~hdd_studies.section5.reproduction.Runner` that runs each scenario through the
+    graph with a recorder and returns the metrics and trace read back from its bag.
 
     Parameters
     ----------
@@ -459,31 +461,31 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
     scenario : StepScenario or SpinStandScenario
         The run.
     bag_path : path-like
-        New bag directory (refused with :class:`hdd_sim.bag.BagPathError` if it exists,
+        New bag directory (refused with :class:`hdd_bag.bag.BagPathError` if it exists,
         before any process starts).
     nn_config : RbfConfig, optional
         The NN configuration the NN node must announce, if not ``named_config(scenario.nn)``
-        (the NN node itself is configured by :func:`hdd_sim.graph.run_scenario`).
+        (the NN node itself is configured by :func:`hdd_bringup.graph.run_scenario`).
     recorder_timeout_s : float, optional
         The recorder's own give-up time (default the node's, 30 s).
     run_id : str, optional
         The run's id (default a fresh one), given to every node and the recorder.
     **graph_kw
-        Passed to :func:`hdd_sim.graph.run_scenario` (``timeout_s``, ``log_dir``, ...).
+        Passed to :func:`hdd_bringup.graph.run_scenario` (``timeout_s``, ``log_dir``, ...).
 
     Returns
     -------
-    hdd_sim.graph.GraphRun
-        As :func:`~hdd_sim.graph.run_scenario` (trace from the plant's wire record).
+    hdd_bringup.graph.GraphRun
+        As :func:`~hdd_bringup.graph.run_scenario` (trace from the plant's wire record).
 
     Raises
     ------
-    hdd_sim.graph.GraphError
+    hdd_bringup.graph.GraphError
         If any process failed (the bag is finalised all the same).
     """
+    from hdd_bag.recorder_node import recorder_command
+    from hdd_bringup.graph import run_scenario
     from hdd_common.describe import new_run_id
-    from hdd_sim.graph import run_scenario
-    from hdd_sim.recorder_node import recorder_command
 
     path = hbag.check_new_bag_path(bag_path)
     run_id = run_id or new_run_id()
@@ -494,9 +496,9 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
 
 
 def graph_bag_runner(bag_dir: str | Path, **graph_kw):
-    """:func:`bag_runner` over :func:`run_recorded`: a :data:`hdd_sim.reproduction.Runner`
-    that runs every scenario through the graph, records it into ``bag_dir`` and returns the
-    metrics and trace read back from the bag."""
+    """:func:`bag_runner` over :func:`run_recorded`: a
+    :data:`~hdd_studies.section5.reproduction.Runner` that runs every scenario through the
+    graph, records it into ``bag_dir`` and returns the metrics and trace read back from the bag."""
     return bag_runner(lambda sc, path: run_recorded(sc, path, **graph_kw), bag_dir)
 
 
@@ -522,7 +524,7 @@ def run_study_from_graph(out_dir: str | Path = 'results/sim_study',
     progress : callable
         Gets one line per run.
     **graph_kw
-        Passed to :func:`hdd_sim.graph.run_scenario`.
+        Passed to :func:`hdd_bringup.graph.run_scenario`.
 
     Returns
     -------
@@ -531,7 +533,7 @@ def run_study_from_graph(out_dir: str | Path = 'results/sim_study',
     """
     import time as _time
 
-    from hdd_sim.reproduction import AMPLITUDES_UM, study_scenarios
+    from hdd_studies.section5.reproduction import AMPLITUDES_UM, study_scenarios
 
     if bag_dir is None:
         bag_dir = Path('bags') / _time.strftime('sim_study_%Y%m%d-%H%M%S')
@@ -571,7 +573,7 @@ def bag_name(scenario: StepScenario) -> str:
 
 def format_spinstand(m: dict) -> str:
     """One human-readable line of :func:`spinstand_metrics`."""
-    from hdd_sim.cli import format_metrics
+    from hdd_studies.section5.cli import format_metrics
 
     parts = [f"error rms {m['error_rms_um'] * 1e3:.2f} nm, "
              f"3 sigma {m['error_3sigma_um'] * 1e3:.2f} nm"]
@@ -585,7 +587,7 @@ def format_spinstand(m: dict) -> str:
 
 def _line(m: dict) -> str:
     """One line of :func:`bag_metrics`: the label, then what was measured."""
-    from hdd_sim.cli import format_metrics
+    from hdd_studies.section5.cli import format_metrics
 
     head = f'{m["bag"]}: {m["label"]} [{m["status"]}]'
     if m['kind'] == 'open_loop':
@@ -601,7 +603,7 @@ def _line(m: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``analyze.py BAG... [--json PATH] [--plot DIR]``; returns the exit code."""
-    from hdd_sim.cli import OneLineParser
+    from hdd_common.cli import OneLineParser
 
     p = OneLineParser(prog='analyze.py', description='Metrics (step metrics, spin-stand error '
                       'rejection, open-loop replay comparison) and Figs. 3-4 analogues from '

@@ -1,23 +1,20 @@
 <?xml version="1.0"?>
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
-  <name>hdd_sim</name>
+  <name>hdd_bag</name>
   <version>0.1.0</version>
-  <description>In-process servo-loop simulation, reproduction study, process orchestration and bag tools of the HDD servo workspace.</description>
+  <description>Recording, bag format and replay of the HDD servo graph: the recorder node, rosbag2-compatible MCAP bags, bag info/recover and replay.</description>
   <maintainer email="dev@hdd-servo-ros.invalid">hdd-servo-ros developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>hdd_common</exec_depend>
-  <exec_depend>hdd_plant</exec_depend>
-  <exec_depend>hdd_controller</exec_depend>
+  <exec_depend>hdd_bringup</exec_depend>
   <exec_depend>hdd_nn</exec_depend>
   <exec_depend>hdd_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <!-- bag code (hdd_sim.bag): rosdep keys where rosdep has one; the pip names (pinned in
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- bag code (hdd_bag): rosdep keys where rosdep has one; the pip names (pinned in
        requirements.txt) otherwise. -->
   <exec_depend>python3-yaml</exec_depend>          <!-- PyYAML: metadata.yaml, rosbag2 record -->
   <exec_depend>python3-ruamel.yaml</exec_depend>   <!-- ruamel.yaml: writes metadata.yaml -->

@@ -62,7 +62,7 @@ def study_scenarios(amplitudes: Iterable[float] = AMPLITUDES_UM,
 
 def inprocess_runner(scenario: StepScenario) -> tuple[dict, object]:
     """Run a scenario with the in-process loop; return (metrics, trace)."""
-    from hdd_sim.loop import simulate, trace_metrics
+    from hdd_studies.section5.loop import simulate, trace_metrics
 
     tr = simulate(scenario)
     return trace_metrics(tr, scenario), tr
@@ -118,7 +118,7 @@ def run_study(out_dir: Path, runner: Runner = inprocess_runner,
               amplitudes: Iterable[float] = AMPLITUDES_UM, progress=print,
               title: str = 'Section 5 reproduction', how: str = '') -> list[StudyRun]:
     """Run every case of the study with ``runner``, write figures and the report."""
-    from hdd_sim.plotting import plot_study
+    from hdd_studies.plots import plot_study
 
     out_dir.mkdir(parents=True, exist_ok=True)
     todo = study_scenarios(amplitudes)
@@ -162,7 +162,7 @@ def gamma_sweep(central_gammas: Iterable[float], ratio: float = 0.3,
     import numpy as np
 
     from hdd_nn.rbf import NonFiniteError, named_config
-    from hdd_sim.loop import simulate, trace_metrics
+    from hdd_studies.section5.loop import simulate, trace_metrics
 
     base = named_config('paper-sim')
     rows = []

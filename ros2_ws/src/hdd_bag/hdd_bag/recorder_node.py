@@ -72,11 +72,12 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import RunDescription, config_to_json, run_description
+from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.ros import (
-    EXIT_INTERRUPTED,
     ParameterError,
     ParamSpec,
     RawTaker,
@@ -92,12 +93,6 @@ from hdd_common.ros import (
 )
 from hdd_common.scenario import DISTURBANCES
 from hdd_common.stamps import step_to_sec_nanosec
-from hdd_sim import bag as hbag
-
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-EXIT_STOPPED = EXIT_INTERRUPTED
 
 PEER_TOPICS = (tp.U_LINEAR, tp.U_NN, tp.NN_STATE)
 """Outputs of the controller and the NN: each answers the plant's hello."""
@@ -141,7 +136,7 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         Seconds to wait for the run to start (default: the node's, 120 s).
     chunk_duration_s, chunk_size_bytes, compression : optional
         The bag's MCAP chunking (default: the node's, 100 ms of simulated time, 1 MiB,
-        ``'none'``); see :class:`hdd_sim.bag.McapBagStorage`.
+        ``'none'``); see :class:`hdd_bag.bag.McapBagStorage`.
     """
     p = {'bag_path': _yaml_str(str(bag_path))}
     if run_id:
@@ -176,9 +171,9 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
                      run_id: str | None = None, timeout_s: float | None = None,
                      startup_timeout_s: float | None = None,
                      python: str | None = None, **storage: Any) -> list[str]:
-    """argv of a recorder process (``python -m hdd_sim.recorder_node ...``).
+    """argv of a recorder process (``python -m hdd_bag.recorder_node ...``).
 
-    Check the path first with :func:`hdd_sim.bag.check_new_bag_path` to fail before any
+    Check the path first with :func:`hdd_bag.bag.check_new_bag_path` to fail before any
     process starts; the recorder checks again and exits 2 if the path exists.
 
     Parameters
@@ -191,7 +186,7 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
         ``chunk_duration_s``, ``chunk_size_bytes``, ``compression`` (see
         :func:`recorder_parameters`).
     """
-    return [python or sys.executable, '-m', 'hdd_sim.recorder_node', '--ros-args',
+    return [python or sys.executable, '-m', 'hdd_bag.recorder_node', '--ros-args',
             *recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
                                  timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
                                  **storage)]
@@ -536,7 +531,7 @@ class _Loop:
                       f'{self.path}')
 
     def _open(self, desc: RunDescription | None) -> None:
-        self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_sim.recorder_node',
+        self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_bag.recorder_node',
                                         **self.node.storage_options)
         self.writer.open()
         self.writer.add_topic(tp.RECORDER_ACK,
@@ -834,7 +829,7 @@ def main(args: list[str] | None = None) -> int:
             loop.writer.close('error')  # pragma: no cover - expectations fail before the bag
         # The bag is closed; a hung DDS teardown must not keep the process alive.
         shutdown(node, 'recorder', code if code is not None else
-                 EXIT_OK if status == 'complete' else EXIT_FAILED)
+                 EXIT_OK if status == 'complete' else EXIT_FAILURE)
         for s, h in previous.items():
             signal.signal(s, h)
     if code is not None:
@@ -842,8 +837,8 @@ def main(args: list[str] | None = None) -> int:
     if status == 'complete':
         return EXIT_OK
     if status == 'interrupted' and stop:
-        return EXIT_STOPPED
-    return EXIT_FAILED
+        return EXIT_INTERRUPTED
+    return EXIT_FAILURE
 
 
 if __name__ == '__main__':

@@ -400,7 +400,7 @@ class McapBagStorage:
         self._mcap = Writer(self._fh, chunk_size=2**62,  # chunks are closed here
                             compression=(CompressionType.ZSTD if compression == 'zstd'
                                          else CompressionType.NONE))
-        self._mcap.start(profile='ros2', library='hdd_sim.bag (mcap python writer)')
+        self._mcap.start(profile='ros2', library='hdd_bag.bag (mcap python writer)')
         self._schemas: dict[str, int] = {}
         self.topics: list[dict] = []  # topic_metadata of metadata.yaml, per channel id - 1
         self.counts: dict[int, int] = {}
@@ -547,7 +547,7 @@ class RunBagWriter:
 
     def __init__(self, path: str | Path, description: RunDescription | None = None, *,
                  expected_topics: Sequence[tp.Topic] | None = None,
-                 recorder: str = 'hdd_sim.bag',
+                 recorder: str = 'hdd_bag.bag',
                  chunk_duration_s: float = DEFAULT_CHUNK_DURATION_S,
                  chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
                  compression: str = 'none') -> None:
@@ -848,10 +848,10 @@ def describe_run(scenario: Any, nn_config: Any = None, *, run_id: str = 'in-proc
 
 
 def write_trace_bag(path: str | Path, trace, scenario: Any, nn_config: Any = None,
-                    recorder: str = 'hdd_sim.bag.write_trace_bag', *,
+                    recorder: str = 'hdd_bag.bag.write_trace_bag', *,
                     run_id: str = 'in-process', controller=None,
                     substeps: int | None = None) -> Path:
-    """Write an in-process :class:`hdd_sim.loop.Trace` as a bag of the graph's topics.
+    """Write an in-process :class:`hdd_common.trace.Trace` as a bag of the graph's topics.
 
     The bag has the same topics, types, stamps, descriptions and configuration records as one
     recorded from the graph (without the recorder's acknowledgements), so the analysis and
@@ -999,7 +999,7 @@ class RecordedRun:
 
     @property
     def trace(self):
-        """The run as a :class:`hdd_sim.loop.Trace` (see :func:`trace_from_messages`)."""
+        """The run as a :class:`hdd_common.trace.Trace` (see :func:`trace_from_messages`)."""
         if self._trace is None:
             if self.scenario is None:
                 raise ValueError(f'bag {str(self.path)!r} holds no run')
@@ -1129,7 +1129,7 @@ def _by_step(items: list[tuple[int, Any]], ts_s: float) -> dict[int, Any]:
 
 
 def trace_from_messages(messages: dict[str, list[tuple[int, Any]]], ts_s: float):
-    """Assemble a :class:`hdd_sim.loop.Trace` from a run's messages.
+    """Assemble a :class:`hdd_common.trace.Trace` from a run's messages.
 
     Messages are either a reader's decoded objects or :mod:`hdd_common.wire` frames (the
     field names are the same). One row per recorded measurement, k = 0 .. n-1; a value whose
@@ -1137,7 +1137,7 @@ def trace_from_messages(messages: dict[str, list[tuple[int, Any]]], ts_s: float)
     open-loop replay) is NaN. ``weights`` are ``nn_state``'s ``weights_v`` (shape (n, 0)
     without the add-on); ``u_nn``/``f_hat`` are 0 without it, as in the in-process loop.
     """
-    from hdd_sim.loop import Trace
+    from hdd_common.trace import Trace
 
     meas = _by_step(messages.get(tp.MEASUREMENT.name, []), ts_s)
     n = len(meas)
@@ -1151,7 +1151,7 @@ def trace_from_messages(messages: dict[str, list[tuple[int, Any]]], ts_s: float)
     n_w = max((len(m.weights_v) for m in st.values()), default=0)
     tr = Trace.empty(n, n_w)
     nan = math.nan
-    tr.t[:] = [step_to_ns(k, ts_s) * 1e-9 for k in range(n)]  # as hdd_sim.loop
+    tr.t[:] = [step_to_ns(k, ts_s) * 1e-9 for k in range(n)]  # as hdd_studies.section5.loop
     for k in range(n):
         m = meas[k]
         tr.y[k], tr.d[k] = float(m.y_um), float(m.d_um)
@@ -1678,7 +1678,7 @@ def bag_main(argv: list[str] | None = None) -> int:
     import sys
     import time
 
-    from hdd_sim.cli import OneLineParser, check_output_path
+    from hdd_common.cli import OneLineParser, check_output_path
     p = OneLineParser(prog='bag.py', description='Inspect and recover rosbag2 MCAP bags of '
                       'servo runs, in the manner of ros2 bag.')
     sub = p.add_subparsers(dest='command', required=True, metavar='{info,recover}')

@@ -11,7 +11,7 @@
 
 :func:`stepwise_run` runs one scenario with the core objects one sample at a time (the
 in-process side of the ROS-graph spot check); :func:`batched_runs` runs many at once with
-:mod:`hdd_sim.spinstand.engine`.
+:mod:`hdd_studies.spinstand.engine`.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdd_common.trace import Trace
 from hdd_controller.linear import (
     SECTION6_ZPK,
     PidController,
@@ -49,8 +50,7 @@ from hdd_plant.spinstand import (
     zoh_frequency_response,
     zoh_model,
 )
-from hdd_sim.loop import Trace
-from hdd_sim.spinstand.engine import (
+from hdd_studies.spinstand.engine import (
     BatchPeng,
     BatchPid,
     BatchRbf,
@@ -287,7 +287,7 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     demand_um : ndarray, shape (n_runs, n_steps)
         d(k), um.
     record : sequence of str
-        Signals to return (see :func:`hdd_sim.spinstand.engine.run_batch`).
+        Signals to return (see :func:`hdd_studies.spinstand.engine.run_batch`).
     disturbance : str
         Bias/friction switch of the plant.
     rro, windage, noise : bool

@@ -1,4 +1,4 @@
-"""Command-line plumbing shared by ``scripts/simulate.py`` and ``scripts/run_graph.py``.
+"""The scenario flags and run outputs of ``scripts/simulate.py`` and ``scripts/run_graph.py``.
 
 Both take the same scenario flags and write the same outputs, so they are defined once here.
 """
@@ -8,35 +8,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 
+from hdd_common.cli import PLOT_SUFFIXES, check_output_path
+from hdd_common.cli import finite as _finite
 from hdd_common.scenario import DISTURBANCES, StepScenario
 from hdd_nn.rbf import CONFIG_NAMES
-
-EXIT_USAGE = 2
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are a single line on stderr and exit code 2."""
-
-    def error(self, message: str) -> None:  # noqa: D102 - argparse API
-        sys.stderr.write(f'{self.prog}: error: {message}\n')
-        raise SystemExit(EXIT_USAGE)
-
-
-def _finite(kind: str, positive: bool = False):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'{kind} must be a number, got {text!r}') from None
-        if not math.isfinite(v) or (positive and v <= 0.0):
-            cond = 'positive and finite' if positive else 'finite'
-            raise argparse.ArgumentTypeError(f'{kind} must be {cond}, got {text!r}')
-        return v
-    return parse
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -64,55 +41,6 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                    help='write the step response as a figure (.png, .pdf or .svg)')
 
 
-PLOT_SUFFIXES = {'.png': b'\x89PNG', '.pdf': b'%PDF', '.svg': b'<'}
-"""Figure formats and the first bytes of such a file."""
-
-
-def check_output_path(p: argparse.ArgumentParser, flag: str, path: Path | None, *,
-                      suffixes: Sequence[str] = (), image: bool = False) -> None:
-    """A derived output (``--json``, ``--trace``, ``--plot``) may be overwritten, but only a
-    file of its own kind in an existing directory: anything else is a one-line usage error.
-
-    Parameters
-    ----------
-    p : ArgumentParser
-        Reports the error (exit 2).
-    flag : str
-        The option, for the message (``'--plot'``).
-    path : Path or None
-        The value (None: not given).
-    suffixes : sequence of str
-        Allowed file name endings (empty: any).
-    image : bool
-        An existing file there must already be an image of its suffix's format.
-    """
-    if path is None:
-        return
-    if path.is_dir():
-        p.error(f'{flag} {str(path)!r}: is a directory')
-    if not path.parent.is_dir():
-        p.error(f'{flag}: directory {str(path.parent)!r} does not exist')
-    if suffixes and path.suffix.lower() not in suffixes:
-        p.error(f"{flag} {str(path)!r}: must end in {', '.join(suffixes)}")
-    if image and path.exists():
-        with open(path, 'rb') as fh:
-            head = fh.read(8).lstrip()
-        if not head.startswith(PLOT_SUFFIXES[path.suffix.lower()]):
-            p.error(f'{flag} {str(path)!r}: exists and is not a {path.suffix[1:]} image; '
-                    'refusing to overwrite it')
-
-
-def check_output_dir(p: argparse.ArgumentParser, flag: str, path: Path | None) -> None:
-    """An output directory (``--out``): created if missing, never a file."""
-    if path is None:
-        return
-    if path.exists() and not path.is_dir():
-        p.error(f'{flag} {str(path)!r}: is a file, not a directory')
-    parent = next((q for q in path.absolute().parents if q.exists()), None)
-    if parent is not None and not parent.is_dir():
-        p.error(f'{flag} {str(path)!r}: {str(parent)!r} is a file, not a directory')
-
-
 def check_outputs(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """:func:`check_output_path` of ``--json``, ``--trace`` (CSV) and ``--plot`` (a figure)."""
     check_output_path(p, '--json', args.json)
@@ -137,7 +65,7 @@ def scenario_from_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
 def write_outputs(trace, scenario: StepScenario, args: argparse.Namespace,
                   extra: dict | None = None) -> dict:
     """Write ``--json``, ``--trace`` and ``--plot`` for a finished run; return the metrics."""
-    from hdd_sim.loop import trace_metrics, write_trace_csv
+    from hdd_studies.section5.loop import trace_metrics, write_trace_csv
 
     metrics = trace_metrics(trace, scenario)
     if extra:
@@ -151,7 +79,7 @@ def write_outputs(trace, scenario: StepScenario, args: argparse.Namespace,
             'step_time_s': scenario.step_time_s})
         args.json.write_text(json.dumps(out, indent=2, allow_nan=True) + '\n')
     if args.plot is not None:
-        from hdd_sim.plotting import plot_run
+        from hdd_studies.plots import plot_run
         plot_run(trace, scenario, args.plot)
     return metrics
 

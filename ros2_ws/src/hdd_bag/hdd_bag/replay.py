@@ -1,7 +1,7 @@
 """Replay a recorded run: republish it, or drive a live NN node with its measurements.
 
 Both modes run on a private ``ROS_DOMAIN_ID`` reserved the way ``run_graph.py`` reserves one
-(:func:`hdd_sim.graph.reserve_domain_id`, localhost discovery, :func:`hdd_sim.graph.
+(:func:`hdd_bringup.graph.reserve_domain_id`, localhost discovery, :func:`hdd_bringup.graph.
 ros_environment`), unless ``--domain-id N`` names a domain to share; that domain is then used
 as it is, *without* a reservation (it is the domain of someone else's graph or tools, which
 may hold the reservation themselves).
@@ -56,16 +56,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import config_to_json, new_run_id, run_description, to_jsonable
+from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns, step_to_sec_nanosec
-from hdd_sim import bag as hbag
-
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
 
 # order of a sample's messages, as the plant and its peers publish them
 SAMPLE_ORDER = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.U_LINEAR, tp.U_NN, tp.NN_STATE,
@@ -89,9 +85,9 @@ class ReplayError(RuntimeError):
 def replay_domain(domain_id: int | None = None) -> Iterator[int]:
     """Run the ``with`` block on a ROS domain: a reserved private one (default) or
     ``domain_id`` (shared, not reserved). This process's environment is set as
-    :func:`hdd_sim.graph.ros_environment` sets a graph process's (localhost discovery) and
+    :func:`hdd_bringup.graph.ros_environment` sets a graph process's (localhost discovery) and
     restored afterwards; processes started inside inherit it."""
-    from hdd_sim.graph import reserve_domain_id, ros_environment
+    from hdd_bringup.graph import reserve_domain_id, ros_environment
 
     with contextlib.ExitStack() as stack:
         did = domain_id if domain_id is not None else stack.enter_context(reserve_domain_id())
@@ -619,7 +615,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
         writer = hbag.RunBagWriter(
             out, run_description(plant_f, None, nn_desc[0]),
             expected_topics=(tp.MEASUREMENT, tp.U_NN, tp.NN_STATE, tp.CLOCK),
-            recorder='hdd_sim.replay --drive nn')
+            recorder='hdd_bag.replay --drive nn')
         writer.extra = {'replay_of': str(path), 'source_run_id': src.run_id, 'drive': 'nn',
                         'node': 'started' if start_node else 'running',
                         'nn_participant': pin.hex()}
@@ -773,7 +769,7 @@ def _stop_node(proc: subprocess.Popen | None, grace_s: float) -> int | None:
 
 def main(argv: list[str] | None = None) -> int:
     """``replay.py BAG [--rate R] | BAG --drive nn --out NEW_BAG [...]``; the exit code."""
-    from hdd_sim.cli import OneLineParser
+    from hdd_common.cli import OneLineParser
 
     p = OneLineParser(prog='replay.py', description=(
         'Republish a recorded run in sample order with /clock, or drive a live NN node with '
@@ -876,7 +872,7 @@ def main(argv: list[str] | None = None) -> int:
             return _drive_cli(args, rec, cfg, where)
     except ReplayError as exc:
         sys.stderr.write(f'replay.py: error: {exc}\n')
-        return EXIT_FAILED
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         sys.stderr.write('replay.py: interrupted\n')
         return EXIT_INTERRUPTED

@@ -15,7 +15,7 @@ Ctrl-C/SIGTERM: SIGINT to the process group, then SIGTERM, then SIGKILL.
 :func:`run_scenario` runs one :class:`~hdd_common.scenario.StepScenario` (Section 5: Peng
 plant, PID) or :class:`~hdd_plant.spinstand.SpinStandScenario` (Section 6: spin-stand plant,
 the Section 6 controller, a Table 2 NN set from its parameter file) on the graph and returns
-the :class:`~hdd_sim.loop.Trace` built from what crossed the wire (the plant node writes it
+the :class:`~hdd_common.trace.Trace` built from what crossed the wire (the plant node writes it
 from the values it sent and received).
 """
 
@@ -39,8 +39,8 @@ from typing import Any
 from hdd_common.describe import new_run_id
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import Trace, load_trace_npz
+from hdd_nn.params_files import FILES as TABLE2_FILES
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_sim.spinstand.configs import FILES as TABLE2_FILES
 
 # Same port scheme as ``domain_coordinator``: holding PORT_BASE + id reserves the id.
 DOMAIN_PORT_BASE = 32768
@@ -52,8 +52,6 @@ NODES: dict[str, tuple[str, str]] = {
     'nn': ('hdd_nn', 'nn_node'),
 }
 """Node name (the key of its parameter file section) -> (package, executable)."""
-
-EXIT_INTERRUPTED = 130
 
 
 class GraphError(RuntimeError):
@@ -475,9 +473,10 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
 
     The NN section is present only when ``scenario.nn != 'off'``. For a
     :class:`StepScenario` the plant is the Peng model and the controller the paper's PID with
-    its default gains, as in :func:`hdd_sim.loop.simulate`; for a :class:`SpinStandScenario`
-    the plant is the spin stand (``plant_model: spinstand``, every scenario field) and the
-    controller the Section 6 one, as in :func:`hdd_sim.spinstand.loops.stepwise_run`. The
+    its default gains, as in :func:`hdd_studies.section5.loop.simulate`; for a
+    :class:`SpinStandScenario` the plant is the spin stand (``plant_model: spinstand``, every
+    scenario field) and the controller the Section 6 one, as in
+    :func:`hdd_studies.spinstand.loops.stepwise_run`. The
     peers wait longer for the plant than the plant waits for them, so that a dead peer is
     reported by the plant (naming topic and step) before a peer gives up on the silent plant.
     With ``run_id`` the plant announces that id and the peers join that run only.

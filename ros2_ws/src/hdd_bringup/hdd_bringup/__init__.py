@@ -1,0 +1,1 @@
+"""Process orchestration of the HDD servo graph (see ``docs/design.md``)."""

@@ -1,0 +1,85 @@
+"""Command-line plumbing of every script and node front end: one-line usage errors (exit 2)
+and the checks of derived outputs (``--json``, ``--trace``, ``--plot``, ``--out``).
+
+The exit codes live in :mod:`hdd_common.exits`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hdd_common.exits import EXIT_USAGE
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are a single line on stderr and exit code 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse API
+        sys.stderr.write(f'{self.prog}: error: {message}\n')
+        raise SystemExit(EXIT_USAGE)
+
+
+def finite(kind: str, positive: bool = False):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{kind} must be a number, got {text!r}') from None
+        if not math.isfinite(v) or (positive and v <= 0.0):
+            cond = 'positive and finite' if positive else 'finite'
+            raise argparse.ArgumentTypeError(f'{kind} must be {cond}, got {text!r}')
+        return v
+    return parse
+
+
+PLOT_SUFFIXES = {'.png': b'\x89PNG', '.pdf': b'%PDF', '.svg': b'<'}
+"""Figure formats and the first bytes of such a file."""
+
+
+def check_output_path(p: argparse.ArgumentParser, flag: str, path: Path | None, *,
+                      suffixes: Sequence[str] = (), image: bool = False) -> None:
+    """A derived output (``--json``, ``--trace``, ``--plot``) may be overwritten, but only a
+    file of its own kind in an existing directory: anything else is a one-line usage error.
+
+    Parameters
+    ----------
+    p : ArgumentParser
+        Reports the error (exit 2).
+    flag : str
+        The option, for the message (``'--plot'``).
+    path : Path or None
+        The value (None: not given).
+    suffixes : sequence of str
+        Allowed file name endings (empty: any).
+    image : bool
+        An existing file there must already be an image of its suffix's format.
+    """
+    if path is None:
+        return
+    if path.is_dir():
+        p.error(f'{flag} {str(path)!r}: is a directory')
+    if not path.parent.is_dir():
+        p.error(f'{flag}: directory {str(path.parent)!r} does not exist')
+    if suffixes and path.suffix.lower() not in suffixes:
+        p.error(f"{flag} {str(path)!r}: must end in {', '.join(suffixes)}")
+    if image and path.exists():
+        with open(path, 'rb') as fh:
+            head = fh.read(8).lstrip()
+        if not head.startswith(PLOT_SUFFIXES[path.suffix.lower()]):
+            p.error(f'{flag} {str(path)!r}: exists and is not a {path.suffix[1:]} image; '
+                    'refusing to overwrite it')
+
+
+def check_output_dir(p: argparse.ArgumentParser, flag: str, path: Path | None) -> None:
+    """An output directory (``--out``): created if missing, never a file."""
+    if path is None:
+        return
+    if path.exists() and not path.is_dir():
+        p.error(f'{flag} {str(path)!r}: is a file, not a directory')
+    parent = next((q for q in path.absolute().parents if q.exists()), None)
+    if parent is not None and not parent.is_dir():
+        p.error(f'{flag} {str(path)!r}: {str(parent)!r} is a file, not a directory')

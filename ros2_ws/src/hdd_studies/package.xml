@@ -1,0 +1,25 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>hdd_studies</name>
+  <version>0.1.0</version>
+  <description>The paper studies of the HDD servo workspace: Section 5 (in-process and through the graph), Section 6 (the spin stand) and the analysis of recorded bags.</description>
+  <maintainer email="dev@hdd-servo-ros.invalid">hdd-servo-ros developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>hdd_common</exec_depend>
+  <exec_depend>hdd_plant</exec_depend>
+  <exec_depend>hdd_controller</exec_depend>
+  <exec_depend>hdd_nn</exec_depend>
+  <exec_depend>hdd_bringup</exec_depend>
+  <exec_depend>hdd_bag</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
