@@ -118,8 +118,8 @@ def write_spinstand_outputs(trace, sc: SpinStandScenario, args: argparse.Namespa
         out = dict(metrics, scenario=dataclasses.asdict(sc))
         args.json.write_text(json.dumps(out, indent=2, allow_nan=True) + '\n')
     if args.plot is not None:
-        from hdd_studies.plots import plot_run
-        plot_run(trace, sc, args.plot, title=describe_spinstand(sc, sep='\n'))
+        from hdd_studies.plots import Curve, step_figure
+        step_figure([Curve(trace, sc)], args.plot, title=describe_spinstand(sc, sep='\n'))
     return metrics
 
 

@@ -204,7 +204,10 @@ def test_several_bags_of_one_case_overlay(study_bags, tmp_path):
     _bag(other, StepScenario(amplitude_um=1.0, nn='paper-sim', duration_s=0.03))
     runs = [hbag.read_bag(p), hbag.read_bag(other), hbag.read_bag(study_bags[(1.0,
                                                                               'nominal')][0])]
-    out = analysis.plot_step_figure(runs, tmp_path / 'overlay.png', window_ms=None)
+    labels = [c.name for c in analysis.bag_curves(runs)]
+    assert labels == [f'NN-compensated [{p.name}]', 'NN-compensated [nn_again]',
+                      'nominal (f_V = 0)']
+    out = analysis.plot_step_figure(runs, tmp_path / 'overlay.png', transient_ms=2.0)
     assert out.read_bytes().startswith(PNG_MAGIC)
 
 

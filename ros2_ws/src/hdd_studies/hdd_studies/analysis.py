@@ -38,37 +38,23 @@ import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402 - backend first
-
-from hdd_bag import bag as hbag  # noqa: E402
-from hdd_common import topics as tp  # noqa: E402
-from hdd_common.describe import scenario_line  # noqa: E402
-from hdd_common.scenario import StepScenario  # noqa: E402
-
-CASE_ORDER = ('nn', 'uncompensated', 'nominal')
-CASE_STYLE = {  # the paper's Fig. 3/4 line styles
-    'nn': dict(ls='-', lw=1.5),
-    'uncompensated': dict(ls=':', lw=1.8),
-    'nominal': dict(ls='-.', lw=1.2),
-}
-CASE_LABEL = {'nn': 'NN-compensated', 'uncompensated': 'not NN-compensated',
-              'nominal': 'nominal (f_V = 0)'}
+from hdd_bag import bag as hbag
+from hdd_common import topics as tp
+from hdd_common.describe import scenario_line
+from hdd_common.scenario import StepScenario
+from hdd_studies.plots import (
+    CASE_LABEL,
+    TRANSIENT_MS,
+    Curve,
+    case_of,
+    step_figure,
+)
 
 
 class AnalysisError(ValueError):
     """A bag the analysis refuses (one line naming the bag and why)."""
-
-
-def case_of(scenario) -> str:
-    """Study case of a scenario: ``nn`` (add-on on), ``nominal`` (f_V = 0, no add-on) or
-    ``uncompensated`` (disturbed plant, no add-on)."""
-    if scenario.nn != 'off':
-        return 'nn'
-    return 'nominal' if scenario.disturbance == 'none' else 'uncompensated'
 
 
 def is_open_loop(rec: hbag.RecordedRun) -> bool:
@@ -234,99 +220,35 @@ def _by_amplitude(runs: Iterable[hbag.RecordedRun]) -> dict[float, list[hbag.Rec
     return dict(sorted(out.items()))
 
 
-def _label(r: hbag.RecordedRun, many: bool) -> str:
-    base = CASE_LABEL[case_of(r.scenario)]
-    return f'{base} [{r.path.name}]' if many else base
+def bag_curves(runs: Sequence[hbag.RecordedRun]) -> list[Curve]:
+    """The figure's curves of bags: a run's legend names its bag where two runs share a case;
+    an open-loop replay adds only its add-on's curves."""
+    cases = [case_of(r.scenario) for r in runs]
+    return [Curve(r.trace, r.scenario, open_loop=is_open_loop(r),
+                  label=(f'{CASE_LABEL[c]} [{r.path.name}]' if cases.count(c) > 1 else ''))
+            for r, c in zip(runs, cases, strict=True)]
 
 
 def plot_step_figure(runs: Sequence[hbag.RecordedRun], path: str | Path,
-                     window_ms: float | None = 10.0, title: str | None = None) -> Path:
-    """Fig. 3/4 analogue of bags (normally of one step height) as one PNG.
+                     transient_ms: float = TRANSIENT_MS, title: str | None = None) -> Path:
+    """The step figure (:func:`hdd_studies.plots.step_figure`) of :func:`bag_curves`.
 
     Parameters
     ----------
     runs : sequence of RecordedRun
-        Bags to overlay.
+        Bags to overlay, normally of one step height.
     path : path-like
-        PNG to write.
-    window_ms : float, optional
-        Time span shown in panels (a) and (b), ms (None: the whole run). Panel (c) shows the
-        whole run, because the weights keep adapting after the step has settled.
+        Figure to write.
+    transient_ms : float
+        Span of the zoomed panels after the step, ms.
     title : str, optional
         Figure title (default: the step heights).
-
-    Returns
-    -------
-    Path
-        ``path``.
     """
-    runs = sorted(runs, key=lambda r: (CASE_ORDER.index(case_of(r.scenario)), str(r.path)))
-    nn_runs = [r for r in runs if r.nn_on]
-    many = {c: sum(case_of(r.scenario) == c for r in runs) > 1 for c in CASE_ORDER}
-    n_panels = 3 if nn_runs else 1
-    fig, axes = plt.subplots(n_panels, 1, figsize=(7.5, 2.9 * n_panels + 0.6), squeeze=False)
-    axes = axes[:, 0]
-    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
-    ax = axes[0]
-    demands = {}
-    for i, r in enumerate(runs):
-        if is_open_loop(r):  # its y is another run's: only its f_hat and weights are new
-            continue
-        tr = r.trace
-        t_ms = tr.t * 1e3
-        sel = t_ms <= window_ms if window_ms else slice(None)
-        demands.setdefault(r.scenario.amplitude_um, (t_ms[sel], tr.d[sel]))
-        c = case_of(r.scenario)
-        ax.plot(t_ms[sel], tr.y[sel], color=colors[i % len(colors)],
-                label=_label(r, many[c]), **CASE_STYLE[c])
-    for j, (t_ms, d) in enumerate(demands.values()):
-        ax.plot(t_ms, d, 'k--', lw=1.0, label='demand' if j == 0 else None)
-    ax.set_ylabel('output y (um)')
-    ax.set_title('(a) output measurement: demand, with/without NN, nominal')
-    ax.grid(alpha=0.3)
-    ax.legend(loc='lower right', fontsize=7)
-    if nn_runs:
-        ax = axes[1]
-        for i, r in enumerate(nn_runs):
-            tr = r.trace
-            t_ms = tr.t * 1e3
-            sel = t_ms <= window_ms if window_ms else slice(None)
-            suffix = f' [{r.path.name}]' if len(nn_runs) > 1 else ''
-            if np.isfinite(tr.f_true[sel]).any():  # an open-loop replay has no plant truth
-                ax.plot(t_ms[sel], tr.f_true[sel], '-', lw=1.0,
-                        color='0.6' if len(nn_runs) == 1 else colors[i % len(colors)],
-                        alpha=1.0 if len(nn_runs) == 1 else 0.5, label=f'f_V (true){suffix}')
-            ax.plot(t_ms[sel], tr.f_hat[sel], '--', lw=1.4,
-                    color='k' if len(nn_runs) == 1 else colors[i % len(colors)],
-                    label=f'f_hat (estimate){suffix}')
-        ax.set_ylabel('disturbance (V)')
-        ax.set_title('(b) disturbance f_V and NN estimate f_hat')
-        ax.grid(alpha=0.3)
-        ax.legend(loc='best', fontsize=7)
-        ax = axes[2]
-        styles = ('-', '--', '-.', ':')
-        for i, r in enumerate(nn_runs):
-            tr = r.trace
-            for j in range(tr.weights.shape[1]):
-                ax.plot(tr.t * 1e3, tr.weights[:, j], styles[i % len(styles)], lw=1.1,
-                        color=colors[j % len(colors)],
-                        label=f'w{j + 1}' + (f' [{r.path.name}]' if len(nn_runs) > 1 else ''))
-        ax.set_ylabel('weight (V)')
-        ax.set_title('(c) NN weights w(k)')
-        ax.grid(alpha=0.3)
-        ax.legend(loc='best', fontsize=7, ncol=3)
-    axes[-1].set_xlabel('time (ms)')
-    amps = sorted({r.scenario.amplitude_um for r in runs})
-    fig.suptitle(title or ', '.join(f'{a:g} um' for a in amps) + ' step')
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return step_figure(bag_curves(runs), path, title=title, transient_ms=transient_ms)
 
 
 def plot_bags(runs: Sequence[hbag.RecordedRun], out_dir: str | Path,
-              window_ms: float | None = 10.0) -> dict[float, str]:
+              transient_ms: float = TRANSIENT_MS) -> dict[float, str]:
     """One :func:`plot_step_figure` per step height into ``out_dir`` (Section 5 runs and
     open-loop replays of them; spin-stand runs are left out).
 
@@ -340,7 +262,7 @@ def plot_bags(runs: Sequence[hbag.RecordedRun], out_dir: str | Path,
     names = {}
     for a, group in _by_amplitude(_figure_runs(runs)).items():
         name = f'step_{a:g}um.png'
-        plot_step_figure(group, out / name, window_ms)
+        plot_step_figure(group, out / name, transient_ms)
         names[a] = name
     return names
 
@@ -375,7 +297,7 @@ def study_runs_from_bags(paths: Iterable[str | Path]) -> list:
 
 def report_from_bags(paths: Sequence[str | Path], out_dir: str | Path, *,
                      title: str = 'Section 5 reproduction through the ROS 2 graph',
-                     how: str = '', window_ms: float = 10.0) -> Path:
+                     how: str = '', transient_ms: float = TRANSIENT_MS) -> Path:
     """``report.md``, ``metrics.json`` and the Fig. 3/4 PNGs of the study's bags.
 
     Parameters
@@ -386,8 +308,8 @@ def report_from_bags(paths: Sequence[str | Path], out_dir: str | Path, *,
         Report directory (created).
     title, how : str
         Report heading and the paragraph saying how the runs were made.
-    window_ms : float
-        Time span of the response panels.
+    transient_ms : float
+        Span of the figures' zoomed panels after the step, ms.
 
     Returns
     -------
@@ -399,7 +321,7 @@ def report_from_bags(paths: Sequence[str | Path], out_dir: str | Path, *,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs = study_runs_from_bags(paths)
-    figures = plot_bags([hbag.read_bag(p) for p in paths], out, window_ms)
+    figures = plot_bags([hbag.read_bag(p) for p in paths], out, transient_ms)
     bag_note = ('Every number and figure is computed from the recorded rosbag2 MCAP bags: '
                 + ', '.join(f'`{p}`' for p in paths) + '.')
     return write_report(runs, out, title, (how + '\n\n' + bag_note).strip(), figures)
@@ -613,8 +535,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--json', type=Path, metavar='PATH', help='write the metrics as JSON')
     p.add_argument('--plot', type=Path, metavar='DIR',
                    help='write one figure per step height (step_<A>um.png) into DIR')
-    p.add_argument('--window', type=float, default=10.0, metavar='MS',
-                   help='time span of the response panels in ms (default 10; 0: whole run)')
+    p.add_argument('--window', type=float, default=TRANSIENT_MS, metavar='MS',
+                   help='span of the zoomed panels after the step in ms (default '
+                        f'{TRANSIENT_MS:g}; the right-hand panels show the whole run)')
     p.add_argument('--reader', choices=('rosbags', 'mcap'), default='rosbags',
                    help='bag reader: rosbags AnyReader (default) or mcap + mcap-ros2-support')
     args = p.parse_args(argv)
@@ -625,8 +548,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error(str(exc))
     if args.json is not None and not args.json.absolute().parent.is_dir():
         p.error(f'--json: directory {str(args.json.parent)!r} does not exist')
-    if not math.isfinite(args.window) or args.window < 0:
-        p.error(f'--window must be a non-negative number of ms, got {args.window!r}')
+    if not math.isfinite(args.window) or args.window <= 0:
+        p.error(f'--window must be a positive number of ms, got {args.window!r}')
     try:
         runs, metrics = analyze(args.bags, args.reader)
     except AnalysisError as exc:
@@ -647,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot is not None:
         for r in (r for r in runs if not isinstance(r.scenario, StepScenario)):
             print(f'{r.path}: not drawn (Figs. 3/4 show Section 5 steps)', file=sys.stderr)
-        names = plot_bags(runs, args.plot, args.window or None)
+        names = plot_bags(runs, args.plot, args.window)
         for a, n in names.items():
             print(f'figure: {args.plot / n} ({a:g} um)')
     return 0

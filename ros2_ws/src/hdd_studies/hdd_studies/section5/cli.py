@@ -79,8 +79,8 @@ def write_outputs(trace, scenario: StepScenario, args: argparse.Namespace,
             'step_time_s': scenario.step_time_s})
         args.json.write_text(json.dumps(out, indent=2, allow_nan=True) + '\n')
     if args.plot is not None:
-        from hdd_studies.plots import plot_run
-        plot_run(trace, scenario, args.plot)
+        from hdd_studies.plots import Curve, step_figure
+        step_figure([Curve(trace, scenario)], args.plot)
     return metrics
 
 

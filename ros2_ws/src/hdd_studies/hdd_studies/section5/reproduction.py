@@ -118,7 +118,7 @@ def run_study(out_dir: Path, runner: Runner = inprocess_runner,
               amplitudes: Iterable[float] = AMPLITUDES_UM, progress=print,
               title: str = 'Section 5 reproduction', how: str = '') -> list[StudyRun]:
     """Run every case of the study with ``runner``, write figures and the report."""
-    from hdd_studies.plots import plot_study
+    from hdd_studies.plots import Curve, step_figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     todo = study_scenarios(amplitudes)
@@ -130,9 +130,9 @@ def run_study(out_dir: Path, runner: Runner = inprocess_runner,
                  f'{_ms(metrics["settling_time_s"])} ms, overshoot {metrics["overshoot"]:.3f}')
     figures = {}
     for a in amplitudes:
-        by_case = {r.case: r.trace for r in runs if r.scenario.amplitude_um == a}
         name = f'step_{a:g}um.png'
-        plot_study(by_case, a, out_dir / name)
+        step_figure([Curve(r.trace, r.scenario) for r in runs if r.scenario.amplitude_um == a],
+                    out_dir / name, title=f'{a:g} um step, PID (13) with and without the NN')
         figures[a] = name
     write_report(runs, out_dir, title, how, figures)
     return runs
