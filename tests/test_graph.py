@@ -28,7 +28,7 @@ from hdd_bringup.graph import (
     run_scenario,
     scenario_parameters,
 )
-from hdd_bringup.graph import write_params_file as write_params
+from hdd_common.params_yaml import write_params_file as write_params
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import read_trace_csv
 from hdd_studies.section5.loop import simulate

@@ -24,7 +24,7 @@ from hdd_bringup.graph import (
     run_scenario,
     scenario_parameters,
 )
-from hdd_bringup.graph import write_params_file as write_params
+from hdd_common.params_yaml import write_params_file as write_params
 from hdd_common.trace import read_trace_csv
 from hdd_plant.spinstand import SPINSTAND_TS_S, SpinStandScenario
 from hdd_studies.spinstand.loops import stepwise_run

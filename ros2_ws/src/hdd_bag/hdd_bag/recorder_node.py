@@ -77,6 +77,7 @@ from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import RunDescription, config_to_json, run_description
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from hdd_common.params_yaml import ros_overrides
 from hdd_common.ros import (
     ParameterError,
     ParamSpec,
@@ -101,12 +102,6 @@ PLANT_TOPICS = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.RUN_END, tp.PLANT_D
 participant."""
 SCENARIO_EXPECTATIONS = ('amplitude_um', 'disturbance', 'duration_s', 'ts_s', 'step_time_s')
 """Scenario fields a recorder can be told to expect (both plant models have them)."""
-
-
-def _yaml_str(value: str) -> str:
-    """``value`` as a YAML single-quoted scalar, so ``-p name:=VALUE`` keeps it a string
-    (``off``, ``none``, JSON text ...)."""
-    return "'" + value.replace("'", "''") + "'"
 
 
 def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
@@ -138,33 +133,25 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         The bag's MCAP chunking (default: the node's, 100 ms of simulated time, 1 MiB,
         ``'none'``); see :class:`hdd_bag.bag.McapBagStorage`.
     """
-    p = {'bag_path': _yaml_str(str(bag_path))}
+    p: dict[str, Any] = {'bag_path': str(bag_path)}
     if run_id:
-        p['run_id'] = _yaml_str(run_id)
+        p['run_id'] = run_id
     if scenario is not None:
-        p['plant_model'] = _yaml_str(hbag.scenario_dict(scenario)['plant_model'])
-        p.update({'amplitude_um': repr(float(scenario.amplitude_um)),
-                  'disturbance': _yaml_str(scenario.disturbance),
-                  'nn': _yaml_str(scenario.nn),
-                  'duration_s': repr(float(scenario.duration_s)),
-                  'ts_s': repr(float(scenario.ts_s)),
-                  'step_time_s': repr(float(scenario.step_time_s))})
+        p['plant_model'] = hbag.scenario_dict(scenario)['plant_model']
+        p.update({'amplitude_um': float(scenario.amplitude_um),
+                  'disturbance': scenario.disturbance, 'nn': scenario.nn,
+                  'duration_s': float(scenario.duration_s), 'ts_s': float(scenario.ts_s),
+                  'step_time_s': float(scenario.step_time_s)})
     if nn_config is not None:
-        p['nn_config_json'] = _yaml_str(config_to_json(nn_config))
-    if timeout_s is not None:
-        p['timeout_s'] = repr(float(timeout_s))
-    if startup_timeout_s is not None:
-        p['startup_timeout_s'] = repr(float(startup_timeout_s))
-    if chunk_duration_s is not None:
-        p['chunk_duration_s'] = repr(float(chunk_duration_s))
+        p['nn_config_json'] = config_to_json(nn_config)
+    optional = {'timeout_s': timeout_s, 'startup_timeout_s': startup_timeout_s,
+                'chunk_duration_s': chunk_duration_s}
+    p.update({k: float(v) for k, v in optional.items() if v is not None})
     if chunk_size_bytes is not None:
-        p['chunk_size_bytes'] = str(int(chunk_size_bytes))
+        p['chunk_size_bytes'] = int(chunk_size_bytes)
     if compression is not None:
-        p['compression'] = _yaml_str(compression)
-    out: list[str] = []
-    for k, v in p.items():
-        out += ['-p', f'{k}:={v}']
-    return out
+        p['compression'] = str(compression)
+    return ros_overrides(p)
 
 
 def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,

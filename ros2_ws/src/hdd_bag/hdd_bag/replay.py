@@ -47,7 +47,6 @@ import dataclasses
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -57,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bag import bag as hbag
+from hdd_bringup.processes import die_with, stop_groups
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import config_to_json, new_run_id, run_description, to_jsonable
@@ -352,19 +352,18 @@ def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> 
     applies); every field is passed explicitly, so the node runs the recorded values even if
     the named configuration changed since. With ``run_id`` the node joins that run only.
     """
+    from hdd_common.params_yaml import ros_overrides
     from hdd_nn.rbf import CONFIG_NAMES
 
     name = config.get('name') or ''
-    out = ['-p', f"config:='{name if name in CONFIG_NAMES else 'custom'}'",
-           '-p', f'ts_s:={float(ts_s)!r}']
+    p: dict[str, object] = {'config': name if name in CONFIG_NAMES else 'custom',
+                            'ts_s': float(ts_s)}
     for f in ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma'):
-        vals = ', '.join(repr(float(v)) for v in config[f])
-        out += ['-p', f'{f}:=[{vals}]']
-    out += ['-p', f'sigma:={float(config["sigma"])!r}',
-            '-p', f"law:='{config.get('law', 'descent')}'"]
+        p[f] = [float(v) for v in config[f]]
+    p.update(sigma=float(config['sigma']), law=str(config.get('law', 'descent')))
     if run_id:
-        out += ['-p', f"run_id:='{run_id}'"]
-    return out
+        p['run_id'] = run_id
+    return ros_overrides(p)
 
 
 def nn_node_command(config: dict, ts_s: float, *, run_id: str | None = None,
@@ -575,7 +574,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
                 [*nn_node_command(config, ts_s, run_id=run_id, timeout_s=timeout_s,
                                   startup_timeout_s=timeout_s), '-r', f'__node:={node_name}'],
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=die_with(os.getpid()))
             known = _own_publishers(node, node_name, proc, deadline)
         master = _drive_master(node, run_id, description, known)
         waiter = master.waiter
@@ -746,21 +745,15 @@ def _nn_description(waiter, run_id: str, part: bytes, deadline: float):
 
 
 def _stop_node(proc: subprocess.Popen | None, grace_s: float) -> int | None:
+    """Let the NN node end by itself within ``grace_s``, else stop it; its exit code."""
     if proc is None:
         return None
     try:
-        rc = proc.wait(timeout=grace_s)
+        proc.wait(timeout=grace_s)
     except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGINT)
-        try:
-            rc = proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            rc = proc.wait()
+        stop_groups([proc], grace_s=10.0)
     proc.stderr.close()
-    return rc
+    return proc.wait()
 
 
 # --------------------------------------------------------------------------------------------

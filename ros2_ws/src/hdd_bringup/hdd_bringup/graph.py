@@ -36,7 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hdd_bringup.processes import die_with, stop_groups
 from hdd_common.describe import new_run_id
+from hdd_common.params_yaml import ros_overrides, write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import Trace, load_trace_npz
 from hdd_nn.params_files import FILES as TABLE2_FILES
@@ -102,36 +104,6 @@ def ros_environment(domain_id: int, base: Mapping[str, str] | None = None) -> di
     return env
 
 
-def yaml_value(v: Any) -> str:
-    """One parameter value as a YAML scalar or flow sequence (``-p`` or a parameter file)."""
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return '.nan'
-        if math.isinf(v):
-            return '.inf' if v > 0 else '-.inf'
-        return repr(v)  # shortest repr round-trips every bit
-    if isinstance(v, str):
-        return "'" + v.replace("'", "''") + "'"
-    if isinstance(v, (list, tuple)):
-        return '[' + ', '.join(yaml_value(x) for x in v) + ']'
-    raise TypeError(f'cannot write {v!r} as a parameter')
-
-
-def write_params_file(path: str | Path, params: Mapping[str, Mapping[str, Any]]) -> Path:
-    """Write ``{node: {name: value}}`` as a ROS 2 parameter file (``node: ros__parameters:``)."""
-    lines = []
-    for node, values in params.items():
-        lines += [f'{node}:', '  ros__parameters:']
-        lines += [f'    {k}: {yaml_value(v)}' for k, v in values.items()]
-    path = Path(path)
-    path.write_text('\n'.join(lines) + '\n')
-    return path
-
-
 def node_command(package: str, executable: str, *, params_files: Sequence[str | Path] = (),
                  params: Mapping[str, Any] | None = None,
                  executable_path: str | Path | None = None,
@@ -156,8 +128,7 @@ def node_command(package: str, executable: str, *, params_files: Sequence[str | 
     ros = []
     for f in params_files:
         ros += ['--params-file', str(f)]
-    for k, v in (params or {}).items():
-        ros += ['-p', f'{k}:={yaml_value(v)}']
+    ros += ros_overrides(params or {})
     return argv + (['--ros-args', *ros] if ros else [])
 
 
@@ -227,29 +198,6 @@ class GraphResult:
         return '\n'.join(out)
 
 
-_PR_SET_PDEATHSIG = 1
-
-
-def _die_with(parent: int):
-    """``preexec_fn`` of a graph process: SIGTERM it when the orchestrator dies.
-
-    A node runs in a session of its own (so a Ctrl-C reaches it only through the
-    orchestrator); without this, a SIGKILLed orchestrator would leave its nodes running to
-    the end of the run. SIGTERM lets each node end as on Ctrl-C (the recorder finalises its
-    bag). Linux only; elsewhere a no-op.
-    """
-    def arm() -> None:
-        try:
-            import ctypes
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        except (OSError, AttributeError):
-            return
-        if os.getppid() != parent:  # the orchestrator died before prctl took effect
-            os.kill(os.getpid(), signal.SIGTERM)
-    return arm
-
-
 class _Proc:
     def __init__(self, name: str, argv: list[str], popen: subprocess.Popen, out: Path,
                  err: Path, helper: bool) -> None:
@@ -257,6 +205,10 @@ class _Proc:
         self.out, self.err, self.helper = out, err, helper
         self.stopped = False
         self.ended_s = math.inf
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
 
     def poll(self) -> int | None:
         code = self.popen.poll()
@@ -358,7 +310,7 @@ class NodeGraph:
         with open(out, 'wb') as fo, open(err, 'wb') as fe:
             popen = subprocess.Popen(list(argv), stdout=fo, stderr=fe, stdin=subprocess.DEVNULL,
                                      env=full_env, start_new_session=True,
-                                     preexec_fn=_die_with(os.getpid()))
+                                     preexec_fn=die_with(os.getpid()))
         self._procs[name] = _Proc(name, list(argv), popen, out, err, helper)
         return popen
 
@@ -415,19 +367,9 @@ class NodeGraph:
 
         Idempotent; always leaves no process of the graph behind.
         """
-        # Only processes not yet reaped are signalled: a reaped pid may belong to someone else.
-        alive = [p for p in self._procs.values() if p.poll() is None]
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if not alive:
-                break
-            for p in alive:
-                p.stopped = True
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(p.popen.pid, sig)
-            end = time.monotonic() + (self.stop_timeout_s if sig != signal.SIGKILL else 30.0)
-            while alive and time.monotonic() < end:
-                time.sleep(0.01)
-                alive = [p for p in alive if p.poll() is None]
+        def mark(p: _Proc) -> None:
+            p.stopped = True
+        stop_groups(list(self._procs.values()), self.stop_timeout_s, on_signal=mark)
         prev = self.result
         self.result = GraphResult(
             processes={n: ProcessResult(n, p.argv, p.popen.returncode, _read(p.out),
