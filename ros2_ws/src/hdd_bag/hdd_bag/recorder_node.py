@@ -68,7 +68,6 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -79,9 +78,9 @@ from hdd_common.describe import RunDescription, config_to_json, run_description
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.params_yaml import ros_overrides
 from hdd_common.ros import (
+    InputWaiter,
     ParameterError,
     ParamSpec,
-    RawTaker,
     check_params_files,
     create_publisher,
     create_subscription,
@@ -421,9 +420,9 @@ class _Loop:
         self.subs = list(node.subs.items())
         self.names = [n for n, _ in self.subs]
         self.codecs = [wire.codec(hbag.TOPICS_BY_NAME[n].type) for n in self.names]
-        self.pointers = [s.handle.pointer for _, s in self.subs]
-        self.wait_set = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
-        self.taker = RawTaker()
+        # The lockstep nodes' wait primitive; the recorder takes raw and judges each message
+        # itself, because it records every publisher's run, not one pinned input.
+        self.waiter = InputWaiter(node, [(hbag.TOPICS_BY_NAME[n], s) for n, s in self.subs])
         self.counts = {k: {} for k in hbag.COUNT_KINDS}
         self.writer: hbag.RunBagWriter | None = None
         self.status = 'error'
@@ -644,15 +643,15 @@ class _Loop:
 
     # -- waiting -----------------------------------------------------------------------------
     def _take_all(self, ready: set[int] | None = None) -> int:
-        """Take every message available (on the subscriptions whose pointers are in
-        ``ready``, if given: the wait set is level-triggered, so the others are taken on the
-        next wake-up); returns the number that belong to the run."""
+        """Take every message available (on the subscriptions in ``ready``, if given: the
+        wait set is level-triggered, so the others are taken on the next wake-up); returns the
+        number that belong to the run."""
         n = 0
-        take = self.taker.take
-        for i, ptr in enumerate(self.pointers):
-            if ready is not None and ptr not in ready:
+        take = self.waiter.take_raw
+        for i in range(len(self.subs)):
+            if ready is not None and i not in ready:
                 continue
-            while (r := take(ptr)) is not None:
+            while (r := take(i)) is not None:
                 if self._handle(i, *r):
                     n += 1
         w = self.writer
@@ -661,14 +660,9 @@ class _Loop:
         return n
 
     def _wait(self, timeout_s: float) -> set[int]:
-        """Block until a subscription has data or ``timeout_s`` passed; the pointers of the
+        """Block until a subscription has data or ``timeout_s`` passed; the indices of the
         subscriptions with data."""
-        ws = self.wait_set
-        ws.clear_entities()
-        for _, sub in self.subs:
-            ws.add_subscription(sub.handle)
-        ws.wait(int(timeout_s * 1e9))
-        return set(ws.get_ready_entities('subscription'))
+        return set(self.waiter.wait(timeout_s))
 
     def run(self) -> str:
         """The loop; returns the run status."""
@@ -814,6 +808,8 @@ def main(args: list[str] | None = None) -> int:
                 status = 'error'
         elif loop is not None and loop.writer is not None and loop.writer.is_open:
             loop.writer.close('error')  # pragma: no cover - expectations fail before the bag
+        if loop is not None:
+            loop.waiter.destroy()
         # The bag is closed; a hung DDS teardown must not keep the process alive.
         shutdown(node, 'recorder', code if code is not None else
                  EXIT_OK if status == 'complete' else EXIT_FAILURE)
