@@ -105,7 +105,8 @@ def test_batch_peng_is_vcm_plant():
     batch = BatchPeng(p, 2)
     singles = [VcmPlant(p), VcmPlant(p)]
     for k in range(300):
-        np.testing.assert_array_equal(batch.y_um, [q.y_um for q in singles])
+        # Vectorised since hdd_plant.batch: the G_r product sums in another order.
+        np.testing.assert_allclose(batch.y_um, [q.y_um for q in singles], rtol=0, atol=TOL)
         batch.step(u[:, k])
         for q, uk in zip(singles, u[:, k], strict=True):
             q.step(float(uk))

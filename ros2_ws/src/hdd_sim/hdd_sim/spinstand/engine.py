@@ -17,9 +17,9 @@ batched                     step-by-step
 
 State arrays have shape (n_runs,) (or (n_runs, m)). The spin stand's stick-slip friction is
 vectorised per run: masks select the runs that stick, break away or cross zero velocity, and
-its parabolic sub-steps locate velocity zeros in closed form. :class:`BatchPeng` steps one
-:class:`~hdd_plant.model.VcmPlant` per run (its event-located RK4 is not mirrored; see the
-class). Units: um, s, V, um/s^2.
+its parabolic sub-steps locate velocity zeros in closed form. :class:`BatchPeng` is
+:class:`hdd_plant.batch.BatchVcmPlant`, which vectorises the Peng plant and hands the rare
+switching sub-steps to the scalar plant's event code. Units: um, s, V, um/s^2.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ import numpy as np
 
 from hdd_controller.linear import PidController, SosController
 from hdd_nn.rbf import RbfConfig
-from hdd_plant.model import PlantParams, VcmPlant
+from hdd_plant.batch import BatchVcmPlant
+from hdd_plant.model import PlantParams
 from hdd_plant.spinstand import (
     SPINSTAND_SECTIONS,
     PivotLaw,
@@ -232,15 +233,12 @@ class BatchSpinStand:
         self.k += 1
 
 
-class BatchPeng:
+class BatchPeng(BatchVcmPlant):
     """Runs of :class:`hdd_plant.model.VcmPlant` behind the batched plant interface.
 
-    The Peng plant's pivot locates two kinds of switch inside each RK4 sub-step (velocity
-    zeros and kinks of the |.| term) by regula falsi; its state machine is the plant module's
-    and is still being refined, so a vectorised mirror would drift from it. This class steps
-    one :class:`VcmPlant` per run instead: identical samples by construction, at about
-    10 us per run and sample (the 10 kHz loop is short; the 33 kHz spin stand, which dominates
-    the study's time, is fully vectorised in :class:`BatchSpinStand`).
+    This is :class:`hdd_plant.batch.BatchVcmPlant` (one numpy state for all runs; the rare
+    sub-steps that cross a switch of the sliding law go to the scalar plant's own event code),
+    under the name and signature ``(params, n_runs)`` the study uses.
 
     Parameters
     ----------
@@ -251,37 +249,7 @@ class BatchPeng:
     """
 
     def __init__(self, params: PlantParams, n_runs: int) -> None:
-        self.params = params
-        self.n_runs = int(n_runs)
-        self.ts_s = float(params.ts_s)
-        self._plants = [VcmPlant(params) for _ in range(self.n_runs)]
-        self.reset()
-
-    def reset(self) -> None:
-        """Every run at rest at the origin, sample index 0."""
-        for p in self._plants:
-            p.reset()
-        self.f_true = np.zeros(self.n_runs)
-        self.y_pivot = np.zeros(self.n_runs)
-        self.k = 0
-
-    @property
-    def y_um(self) -> np.ndarray:
-        """Measured y(k) of every run, shape (n_runs,), um."""
-        return np.array([p.y_um for p in self._plants])
-
-    @property
-    def zeros(self) -> int:
-        """Velocity zeros located since reset, all runs."""
-        return sum(p.velocity_zero_count for p in self._plants)
-
-    def step(self, u_v: np.ndarray) -> None:
-        """Hold u of every run (shape (n_runs,), V) over one sample."""
-        for p, u in zip(self._plants, np.asarray(u_v, dtype=float).tolist(), strict=True):
-            p.step(u)
-        self.f_true = np.array([p.f_true_v for p in self._plants])
-        self.y_pivot = np.array([p.pivot_um for p in self._plants])
-        self.k += 1
+        super().__init__(params, n_runs)
 
 
 # --------------------------------------------------------------------------------------------
