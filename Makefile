@@ -4,7 +4,7 @@
 PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PKGS := hdd_common hdd_plant hdd_controller hdd_nn hdd_sim
+PKGS := hdd_common hdd_plant hdd_controller hdd_nn hdd_sim hdd_design
 STAMP := $(VENV)/.installed
 IFACE := ros2_ws/src/hdd_interfaces
 IFACE_SRC := $(wildcard $(IFACE)/msg/*.msg) $(IFACE)/CMakeLists.txt $(IFACE)/package.xml

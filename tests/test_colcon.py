@@ -24,7 +24,8 @@ from hdd_sim.graph import NODES, run_scenario
 from hdd_sim.loop import simulate
 
 WS_SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
-PACKAGES = ('hdd_interfaces', 'hdd_common', 'hdd_plant', 'hdd_controller', 'hdd_nn', 'hdd_sim')
+PACKAGES = ('hdd_interfaces', 'hdd_common', 'hdd_plant', 'hdd_controller', 'hdd_nn', 'hdd_sim',
+            'hdd_design')
 
 
 @pytest.fixture(scope='module')

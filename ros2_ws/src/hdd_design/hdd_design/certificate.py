@@ -29,6 +29,7 @@ eps come from a least-squares fit of f on s(Phi) over a recorded run (:func:`fit
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,9 +38,10 @@ from scipy import linalg
 from hdd_design.loops import ClosedLoop, law_sign, with_addon
 from hdd_nn.rbf import RbfConfig
 
-__all__ = ['FitResult', 'balanced', 'fdi_certified', 'fdi_margin', 'fit_ideal_weights',
-           'frequency_grid', 'linear_stability_gain_limit', 'lmi_certified',
-           'max_certified_gamma', 'min_certified_sigma', 'rbf_basis', 'ultimate_bound']
+__all__ = ['FitResult', 'LmiResult', 'balanced', 'certify', 'fdi_certified', 'fdi_margin',
+           'fit_ideal_weights', 'frequency_grid', 'linear_stability_gain_limit',
+           'lmi_certified', 'max_certified_gamma', 'min_certified_sigma', 'rbf_basis',
+           'reference_run', 'ultimate_bound']
 
 #: Strictness margin of the SDP: the scaled LMI must be <= -LMI_MARGIN I.
 LMI_MARGIN = 1e-7
@@ -260,11 +262,14 @@ def lmi_certified(loop: ClosedLoop, gamma: float, sigma: float, n_nodes: int, si
     else:
         wb, wc = objective
         t = cp.Variable()
-        cons.append(cp.bmat([[q, cc.T], [cc, cp.reshape(t, (1, 1))]]) >> 0)
+        cons.append(cp.bmat([[q, cc.T], [cc, cp.reshape(t, (1, 1), order='C')]]) >> 0)
         obj = cp.Minimize(wb * (bc.T @ q @ bc)[0, 0] + wc * t)
     prob = cp.Problem(obj, cons)
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():
+            # 'Solution may be inaccurate': the eigenvalue check below decides.
+            warnings.simplefilter('ignore', UserWarning)
+            prob.solve(solver=cp.CLARABEL)
     except cp.SolverError as exc:
         return LmiResult(False, f'solver error: {exc}', None, (a, b, c), (d1, d2, d3))
     ok = prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and q.value is not None
@@ -387,25 +392,136 @@ def ultimate_bound(loop: ClosedLoop, config: RbfConfig, fit: FitResult,
     sign = law_sign(config)
     ws = np.asarray(fit.w_star_v)
     best = None
-    for d12 in (0.1, 1.0):
-        for f3 in (0.25, 0.5, 0.75):
-            for wb in (1e-2, 1.0, 1e2):
+    # (1 + d1) A'PA - (1 - d3) P < 0 needs (1 + d1) rho(A)^2 < 1: d1 is a fraction of that room.
+    d1 = 0.5 * (1.0 / loop.spectral_radius() ** 2 - 1.0)
+    for d2 in (0.1, 1.0):
+        for f3 in (0.1,):
+            for wb in (1.0,):
                 d3 = f3 * sig
-                res = lmi_certified(loop, gmax, sig, l_, sign, (d12, d12, d3), (wb, 1.0))
+                res = lmi_certified(loop, gmax, sig, l_, sign, (d1, d2, d3), (wb, 1.0))
                 if not res.feasible:
                     continue
                 a, b, c = res.coords
                 p = res.p
-                kappa = (d12 * d12 + 2.0 * d12) / (d12 * d12)
+                kappa = (d1 * d2 + d1 + d2) / (d1 * d2)
                 cst = sig * float(np.sum(ws * ws / gam)) + kappa * float(b @ p @ b) \
                     * fit.eps_bound_v ** 2
                 v_inf = cst / d3
                 y_b = math.sqrt(v_inf * float(c @ np.linalg.solve(p, c)))
                 if best is None or y_b < best['y_um']:
                     best = {'y_um': y_b, 'w_tilde_v': math.sqrt(gmax * v_inf),
-                            'v_inf': v_inf, 'deltas': [d12, d12, d3]}
+                            'v_inf': v_inf, 'deltas': [d1, d2, d3]}
     if best is not None:
         best['inside_region'] = bool(best['y_um'] <= fit.region_e_um
                                      and 2.0 * best['y_um'] <= fit.region_dy_um)
     return best
 
+
+
+# --------------------------------------------------------------------------------------------
+# One verdict
+# --------------------------------------------------------------------------------------------
+
+def reference_run(loop_name: str, config: RbfConfig) -> tuple[np.ndarray, ...]:
+    """An in-process run of the loop with the add-on, for the ideal-weight fit.
+
+    Section 5: :func:`hdd_sim.loop.simulate` of a 1 um step (60 ms, full f_V). Section 6:
+    :func:`hdd_sim.spinstand.loops.stepwise_run` of a 0.5 um step (50 ms, every disturbance on;
+    f_true excludes windage).
+
+    Returns
+    -------
+    y_um, d_um, f_v : ndarray, shape (k,)
+    """
+    if loop_name == 'section5':
+        from hdd_common.scenario import StepScenario
+        from hdd_sim.loop import simulate
+        tr = simulate(StepScenario(amplitude_um=1.0, duration_s=0.06), nn_config=config)
+    else:
+        from hdd_plant.spinstand import SPINSTAND_TS_S, SpinStandScenario
+        from hdd_sim.spinstand.loops import stepwise_run
+        sc = SpinStandScenario(demand='step', amplitude_um=0.5, duration_s=0.05,
+                               ts_s=SPINSTAND_TS_S, step_time_s=0.001)
+        tr = stepwise_run('section6', sc, nn=config)
+    return tr.y, tr.d, tr.f_true
+
+
+def certify(loop: ClosedLoop, config: RbfConfig, sigma: float | None = None,
+            fit: FitResult | None = None, lmi: bool = True) -> dict:
+    """Theorem 1's verdict for one loop and add-on, with the design limits around it.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    config : RbfConfig
+        Node set, Gamma (its largest entry is lambda_max), sigma and law.
+    sigma : float, optional
+        Overrides ``config.sigma``.
+    fit : FitResult, optional
+        Ideal weights and eps for the ultimate bound (no bound without it).
+    lmi : bool
+        Solve the SDPs (False: the frequency-domain test only).
+
+    Returns
+    -------
+    dict
+        JSON-ready; keys documented in docs/certificate.md.
+    """
+    sig = config.sigma if sigma is None else float(sigma)
+    gamma = float(max(config.gamma))
+    l_ = config.n_nodes
+    sign = law_sign(config)
+    from hdd_design.loops import addon_gain
+    g_small = addon_gain(config)
+    fdi = fdi_certified(loop, gamma, sig, l_, sign)
+    gmax = max_certified_gamma(loop, sig, l_, sign)
+    out = {
+        'loop': loop.name, 'nn': config.name, 'law': config.law, 'n_nodes': l_,
+        'gamma_max_v_per_um': gamma, 'sigma': sig, 'ts_s': loop.ts_s,
+        'closed_loop_spectral_radius': loop.spectral_radius(),
+        'fdi_margin': fdi_margin(loop, gamma, sig, l_, sign),
+        'certified_fdi': fdi,
+        'max_certified_gamma': gmax,
+        'gamma_over_max_certified': gamma / gmax if gmax > 0.0 else math.inf,
+        'min_certified_sigma': min_certified_sigma(loop, gamma, l_, sign),
+        'addon_small_signal_gain': g_small,
+        'linear_stability_gain_limit': linear_stability_gain_limit(loop, sig, sign),
+        'spectral_radius_with_addon': float(np.max(np.abs(np.linalg.eigvals(
+            with_addon(loop, g_small, sig, sign))))),
+    }
+    if lmi:
+        res = lmi_certified(loop, gamma, sig, l_, sign)
+        out['certified_lmi'] = res.feasible
+        out['lmi_status'] = res.status
+        out['certified'] = res.feasible
+        out['lmi_agrees_with_fdi'] = res.feasible == fdi
+        if gmax > 0.0:
+            out['lmi_at_0.9_max_certified_gamma'] = lmi_certified(
+                loop, 0.9 * gmax, sig, l_, sign).feasible
+            out['lmi_at_1.1_max_certified_gamma'] = lmi_certified(
+                loop, 1.1 * gmax, sig, l_, sign).feasible
+    else:
+        out['certified'] = fdi
+    out['ultimate_bound_y_um'] = None
+    out['ultimate_bound_w_tilde_v'] = None
+    out['bound_inside_region'] = None
+    if fit is not None:
+        out['fit'] = {'w_star_v': list(fit.w_star_v), 'eps_bound_v': fit.eps_bound_v,
+                      'eps_rms_v': fit.eps_rms_v, 'region_e_um': fit.region_e_um,
+                      'region_dy_um': fit.region_dy_um, 'n_samples': fit.n_samples}
+        if out['certified'] and lmi:
+            b = ultimate_bound(loop, config, fit, sigma=sig)
+            if b is not None:
+                out['ultimate_bound_y_um'] = b['y_um']
+                out['ultimate_bound_w_tilde_v'] = b['w_tilde_v']
+                out['bound_inside_region'] = b['inside_region']
+                out['bound_deltas'] = b['deltas']
+        if lmi and gmax > 0.0:
+            # What the theorem gives where it does apply: Gamma scaled to half the limit.
+            scale = 0.5 * gmax / gamma
+            b = ultimate_bound(loop, config, fit, gamma_scale=scale, sigma=sig)
+            out['at_half_max_certified_gamma'] = None if b is None else {
+                'gamma_scale': scale, 'ultimate_bound_y_um': b['y_um'],
+                'ultimate_bound_w_tilde_v': b['w_tilde_v'],
+                'bound_inside_region': b['inside_region']}
+    return out
