@@ -14,6 +14,11 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
 * ``--soak [N]`` (alone): N samples (default 10^6) through the graph with the streamed trace
   and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
   under 5 MB each) and ``soak_trace_equals_inprocess``;
+* ``map_section5_s``: the Section 5 cells of a 40 x 40 design map (1,600 runs of a 1 um step,
+  600 samples each, :func:`hdd_design.maps.section5_performance`), goal under 30 s;
+  ``batched_peng_run_samples_per_s`` (and ``scalar_peng_run_samples_per_s``, one VcmPlant per
+  run as BatchPeng did before hdd_plant.batch): the Peng plant open loop, 1,600 runs
+  (``--design-only`` runs just these);
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
   (both loops, all configurations, sweeps, spectra, 100-run step averages, sensitivity runs;
   figures excluded), once, after the loop figures (``--no-spinstand`` skips it).
@@ -205,6 +210,48 @@ def spinstand_study() -> float:
     return time.perf_counter() - t0
 
 
+MAP_SECTION5_TARGET_S = 30.0
+
+
+def map_section5(grid: int = 40) -> float:
+    """Wall time of the Section 5 cells of a grid x grid design map (1 um steps of 60 ms), s."""
+    from hdd_design.maps import grid_axes, section5_performance
+    from hdd_nn.rbf import named_config
+
+    cfg = named_config('paper-sim')
+    gammas, sigmas = grid_axes(cfg, grid)
+    t0 = time.perf_counter()
+    section5_performance(cfg, gammas, sigmas)
+    return time.perf_counter() - t0
+
+
+def batched_peng(n_runs: int = 1600, n_steps: int = 600) -> dict:
+    """Run-samples per second of the Peng plant, batched and one VcmPlant per run (old).
+
+    Open loop, u a 20 mV random sequence (the pivot sticks, breaks away and reverses).
+    """
+    import numpy as np
+
+    from hdd_plant.batch import BatchVcmPlant
+    from hdd_plant.model import PlantParams, VcmPlant
+
+    u = 0.02 * np.random.default_rng(0).standard_normal((n_steps, n_runs))
+    plant = BatchVcmPlant(PlantParams(), n_runs)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        plant.step(u[k])
+    batched = n_runs * n_steps / (time.perf_counter() - t0)
+    few = 50
+    singles = [VcmPlant(PlantParams()) for _ in range(few)]
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        for p, uk in zip(singles, u[k, :few].tolist(), strict=True):
+            p.step(uk)
+    scalar = few * n_steps / (time.perf_counter() - t0)
+    return {'batched_peng_run_samples_per_s': batched,
+            'scalar_peng_run_samples_per_s': scalar}
+
+
 SOAK_RSS_TARGET_MB = 5.0
 
 
@@ -282,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--soak', type=int, nargs='?', const=1_000_000, metavar='N',
                    help='only the soak: N samples (default 10^6) through the graph, RSS growth '
                         'of every node and the trace against the in-process run')
+    p.add_argument('--design-only', action='store_true',
+                   help='only the design-tool figures (map_section5_s, batched Peng)')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -293,6 +342,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error('--samples must be at least 1000 and --repeats at least 1')
     check_output_path(p, '--json', args.json)
     install_sigterm_handler()
+    if args.design_only:
+        out = {'map_section5_s': map_section5(), **batched_peng()}
+        out['targets'] = {f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s':
+                          out['map_section5_s'] < MAP_SECTION5_TARGET_S}
+        text = json.dumps(out, indent=2)
+        print(text)
+        if args.json is not None:
+            args.json.write_text(text + '\n')
+        return 0
     if args.soak is not None:
         try:
             out = soak(args.soak)
@@ -325,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'run {r + 1}/{args.repeats}: ' + ', '.join(
                 f'{k} {v[-1]:.1f}' for k, v in runs.items() if v), flush=True)
         study_s = None if args.no_spinstand else spinstand_study()
+        design = {'map_section5_s': map_section5(), **batched_peng()}
     except GraphError as exc:
         print(f'bench.py: error: {exc}', file=sys.stderr)
         return 1
@@ -349,6 +408,9 @@ def main(argv: list[str] | None = None) -> int:
         out['spinstand_study_s'] = study_s
         out['targets'][f'spin-stand study < {SPINSTAND_TARGET_S:g} s'] = (
             study_s < SPINSTAND_TARGET_S)
+    out.update(design)
+    out['targets'][f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s'] = (
+        design['map_section5_s'] < MAP_SECTION5_TARGET_S)
     out['runs'] = runs
     out['ignored_messages'] = ignored
     out['setup'] = {
