@@ -30,16 +30,15 @@ from hdd_common.ros import (
     require_positive_finite,
     run_node,
 )
-from hdd_controller.linear import PidController, PidParams, section6_controller
+from hdd_controller.linear import PidParams
+from hdd_controller.registry import CONTROLLERS, build_controller
 
 NODE_NAME = 'controller'
-KINDS = ('pid', 'section6')
 
 _PID = PidParams()
 PARAMS = (
-    ParamSpec('kind', 'pid',
-              "controller: 'pid' (eq. (13), Section 5) or 'section6' (the 10th-order "
-              'controller of Section 6, fixed coefficients)'),
+    ParamSpec('kind', next(iter(CONTROLLERS)),
+              'controller: ' + '; '.join(f"'{k}', {d}" for k, (d, _) in CONTROLLERS.items())),
     ParamSpec('ts_s', _PID.ts_s, 'sample period T_s, s (must equal the plant\'s)'),
     ParamSpec('kp_v_per_um', _PID.kp_v_per_um, 'PID proportional gain k_p, V/um'),
     ParamSpec('kd_v_s_per_um', _PID.kd_v_s_per_um, 'PID derivative gain k_d, V s/um'),
@@ -58,16 +57,11 @@ class ControllerNode(ReactiveNode):
     def configure(self) -> None:
         """Declare and validate the parameters, build the controller, create the topics."""
         v = declare_parameters(self, PARAMS)
-        if v['kind'] not in KINDS:
+        if v['kind'] not in CONTROLLERS:
             raise ParameterError(f"parameter kind={v['kind']!r}: must be one of "
-                                 f"{', '.join(KINDS)}")
+                                 f"{', '.join(CONTROLLERS)}")
         try:
-            if v['kind'] == 'pid':
-                self.ctrl = PidController(PidParams(
-                    kp_v_per_um=v['kp_v_per_um'], kd_v_s_per_um=v['kd_v_s_per_um'],
-                    ki_v_per_um_s=v['ki_v_per_um_s'], n_filter=v['n_filter'], ts_s=v['ts_s']))
-            else:
-                self.ctrl = section6_controller(v['ts_s'])
+            self.ctrl = build_controller(v['kind'], v)
         except ValueError as exc:
             raise core_error(exc, v) from None
         require_positive_finite(v, 'timeout_s', 'startup_timeout_s')

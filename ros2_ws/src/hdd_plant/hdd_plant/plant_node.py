@@ -59,21 +59,15 @@ from hdd_common.ros import (
 from hdd_common.scenario import DISTURBANCES, StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_common.trace import TraceWriter
-from hdd_plant.model import PlantParams, VcmPlant
-from hdd_plant.spinstand import (
-    DEMAND_KINDS,
-    PIVOT_SCALINGS,
-    SpinStandParams,
-    SpinStandPlant,
-    SpinStandScenario,
-)
+from hdd_plant.factory import PLANT_MODELS, build_plant
+from hdd_plant.model import PlantParams
+from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandParams, SpinStandScenario
 
 NODE_NAME = 'plant'
 
-PLANT_MODELS = ('peng', 'spinstand')
 
 MODEL_PARAM = ParamSpec(
-    'plant_model', PLANT_MODELS[0],
+    'plant_model', next(iter(PLANT_MODELS)),
     "plant model: 'peng' (the VCM model of Section 5, step demand) or 'spinstand' (the "
     'Section 6 spin stand with the disk disturbances; sine, step or zero demand); the defaults '
     'of ts_s, substeps, amplitude_um, step_time_s and duration_s are the chosen model\'s')
@@ -175,20 +169,7 @@ class PlantNode(LockstepNode):
         v = declare_parameters(self, (MODEL_PARAM, *model_params(model)))
         nn = 'on' if v['use_nn'] else 'off'
         try:
-            if model == 'spinstand':
-                self.scenario = SpinStandScenario(
-                    demand=v['demand'], amplitude_um=v['amplitude_um'],
-                    frequency_hz=v['frequency_hz'], duration_s=v['duration_s'],
-                    step_time_s=v['step_time_s'], nn=nn, disturbance=v['disturbance'],
-                    pivot_scaling=v['pivot_scaling'], rro=v['rro'], windage=v['windage'],
-                    noise=v['noise'], seed=v['seed'], ts_s=v['ts_s'])
-                self.plant = SpinStandPlant(self.scenario.plant_params(substeps=v['substeps']))
-            else:
-                self.scenario = StepScenario(
-                    amplitude_um=v['amplitude_um'], disturbance=v['disturbance'], nn=nn,
-                    duration_s=v['duration_s'], ts_s=v['ts_s'], step_time_s=v['step_time_s'])
-                self.plant = VcmPlant(PlantParams(ts_s=v['ts_s'], substeps=v['substeps'],
-                                                  disturbance=v['disturbance']))
+            self.scenario, self.plant = build_plant(model, v, nn=nn)
         except ValueError as exc:
             raise core_error(exc, v) from None
         require_positive_finite(v, 'timeout_s', 'startup_timeout_s')
@@ -293,8 +274,7 @@ class PlantNode(LockstepNode):
     def _describe(self) -> str:
         """One line on the run: model, samples, demand, disturbances."""
         sc = self.scenario
-        model = 'spin stand' if self.model == 'spinstand' else 'Peng VCM'
-        return f'{model}, {sc.n_steps} samples, {scenario_line(sc)}'
+        return f'{PLANT_MODELS[self.model].label}, {sc.n_steps} samples, {scenario_line(sc)}'
 
     def _unmatched(self) -> list[str]:
         """With a recorder: the recorded-only outputs that have no matched subscription yet.

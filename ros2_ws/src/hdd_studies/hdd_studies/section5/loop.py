@@ -10,9 +10,12 @@ core objects in the very same order (see ``docs/design.md``):
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from hdd_common.metrics import step_metrics
+from hdd_common.protocols import Controller
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace format
@@ -21,9 +24,9 @@ from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace for
     read_trace_csv,
     write_trace_csv,
 )
-from hdd_controller.linear import PidController, PidParams
+from hdd_controller.registry import build_controller
 from hdd_nn.rbf import RbfCompensator, RbfConfig, named_config
-from hdd_plant.model import PlantParams, VcmPlant
+from hdd_plant.factory import build_plant
 
 
 def make_nn_config(name: str, ts_s: float) -> RbfConfig | None:
@@ -34,7 +37,8 @@ def make_nn_config(name: str, ts_s: float) -> RbfConfig | None:
 
 
 def simulate(scenario: StepScenario, *, substeps: int | None = None,
-             nn_config: RbfConfig | None = None, controller=None) -> Trace:
+             nn_config: RbfConfig | None = None, controller: Controller | None = None
+             ) -> Trace:
     """Run one scenario in this process.
 
     Parameters
@@ -45,19 +49,21 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
         Plant integration sub-steps per sample (the plant's default if None).
     nn_config : RbfConfig, optional
         Overrides the configuration named by ``scenario.nn``.
-    controller : object, optional
-        A linear controller with ``update(y_um, d_um) -> u_v`` (the paper's PID if None).
+    controller : Controller, optional
+        The linear controller (the paper's PID with its default gains if None).
 
     Returns
     -------
     Trace
         ``scenario.n_steps`` samples.
     """
-    pp = {'ts_s': scenario.ts_s, 'disturbance': scenario.disturbance}
+    # The same factories as the plant and controller nodes: graph and loop agree bit for bit.
+    values = dataclasses.asdict(scenario)
     if substeps is not None:
-        pp['substeps'] = substeps
-    plant = VcmPlant(PlantParams(**pp))
-    ctrl = controller if controller is not None else PidController(PidParams(ts_s=scenario.ts_s))
+        values['substeps'] = substeps
+    _, plant = build_plant('peng', values, nn=scenario.nn)
+    ctrl = (controller if controller is not None
+            else build_controller('pid', {'ts_s': scenario.ts_s}))
     cfg = nn_config if nn_config is not None else make_nn_config(scenario.nn, scenario.ts_s)
     nn = RbfCompensator(cfg) if cfg is not None else None
     n = scenario.n_steps
