@@ -10,13 +10,18 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   (message objects, callbacks), for comparison;
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
   (measured by the plant from step 0 to the last step, without start-up and handshake);
-* ``inprocess_step_us``: :func:`hdd_sim.loop.simulate` per sample, same scenario;
+* ``inprocess_step_us``: :func:`hdd_studies.section5.loop.simulate` per sample, same scenario;
 * ``--hosts netns`` (root): also ``netns_pingpong_rtt_us`` and ``netns_graph_step_us``, the
   same two measurements with every process in a network namespace of its own (one veth-bridge
-  hop, DDS over UDPv4 only; ``hdd_sim.netns``), interleaved with the loopback ones;
+  hop, DDS over UDPv4 only; ``hdd_bringup.netns``), interleaved with the loopback ones;
 * ``--soak [N]`` (alone): N samples (default 10^6) through the graph with the streamed trace
   and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
   under 5 MB each) and ``soak_trace_equals_inprocess``;
+* ``map_section5_s``: the Section 5 cells of a 40 x 40 design map (1,600 runs of a 1 um step,
+  600 samples each, :func:`hdd_studies.design.maps.section5_performance`), goal under 30 s;
+  ``batched_peng_run_samples_per_s`` (and ``scalar_peng_run_samples_per_s``, one VcmPlant per
+  run as BatchPeng did before hdd_plant.batch): the Peng plant open loop, 1,600 runs
+  (``--design-only`` runs just these);
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
   (both loops, all configurations, sweeps, spectra, 100-run step averages, sensitivity runs;
   figures excluded), once, after the loop figures (``--no-spinstand`` skips it).
@@ -42,10 +47,10 @@ import sys
 import time
 from pathlib import Path
 
+from hdd_bringup.graph import GraphError, NodeGraph, install_sigterm_handler, run_scenario
+from hdd_common.cli import OneLineParser, check_output_path
 from hdd_common.scenario import StepScenario
-from hdd_sim.cli import OneLineParser, check_output_path
-from hdd_sim.graph import GraphError, NodeGraph, install_sigterm_handler, run_scenario
-from hdd_sim.loop import simulate
+from hdd_studies.section5.loop import simulate
 
 PING, PONG = '/bench/ping', '/bench/pong'
 END_SEC = -7  # stamp of the "stop" message of the ping side
@@ -203,11 +208,53 @@ def inprocess_step(scenario: StepScenario) -> float:
 
 def spinstand_study() -> float:
     """Wall time of the default spin-stand study (no figures), s."""
-    from hdd_sim.spinstand.study import StudyConfig, run_study
+    from hdd_studies.spinstand.study import StudyConfig, run_study
 
     t0 = time.perf_counter()
     run_study(StudyConfig(), None)
     return time.perf_counter() - t0
+
+
+MAP_SECTION5_TARGET_S = 30.0
+
+
+def map_section5(grid: int = 40) -> float:
+    """Wall time of the Section 5 cells of a grid x grid design map (1 um steps of 60 ms), s."""
+    from hdd_nn.rbf import named_config
+    from hdd_studies.design.maps import grid_axes, section5_performance
+
+    cfg = named_config('paper-sim')
+    gammas, sigmas = grid_axes(cfg, grid)
+    t0 = time.perf_counter()
+    section5_performance(cfg, gammas, sigmas)
+    return time.perf_counter() - t0
+
+
+def batched_peng(n_runs: int = 1600, n_steps: int = 600) -> dict:
+    """Run-samples per second of the Peng plant, batched and one VcmPlant per run (old).
+
+    Open loop, u a 20 mV random sequence (the pivot sticks, breaks away and reverses).
+    """
+    import numpy as np
+
+    from hdd_plant.batch import BatchVcmPlant
+    from hdd_plant.model import PlantParams, VcmPlant
+
+    u = 0.02 * np.random.default_rng(0).standard_normal((n_steps, n_runs))
+    plant = BatchVcmPlant(PlantParams(), n_runs)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        plant.step(u[k])
+    batched = n_runs * n_steps / (time.perf_counter() - t0)
+    few = 50
+    singles = [VcmPlant(PlantParams()) for _ in range(few)]
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        for p, uk in zip(singles, u[k, :few].tolist(), strict=True):
+            p.step(uk)
+    scalar = few * n_steps / (time.perf_counter() - t0)
+    return {'batched_peng_run_samples_per_s': batched,
+            'scalar_peng_run_samples_per_s': scalar}
 
 
 SOAK_RSS_TARGET_MB = 5.0
@@ -232,7 +279,8 @@ def soak(n: int, poll_s: float = 0.5) -> dict:
     """
     import numpy as np
 
-    from hdd_sim.graph import load_trace, scenario_parameters, write_params_file
+    from hdd_bringup.graph import load_trace, scenario_parameters
+    from hdd_common.params_yaml import write_params_file
 
     sc = StepScenario(nn='paper-sim', duration_s=n * 1e-4, ts_s=1e-4)
     with NodeGraph() as g:
@@ -292,6 +340,8 @@ def main(argv: list[str] | None = None) -> int:
                         'in a network namespace of its own, beside the loopback figures')
     p.add_argument('--discovery', choices=('subnet', 'static'), default='subnet',
                    help='discovery across the namespaces (default subnet: multicast)')
+    p.add_argument('--design-only', action='store_true',
+                   help='only the design-tool figures (map_section5_s, batched Peng)')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -305,6 +355,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.hosts == 'netns' and args.soak is not None:
         p.error('--hosts netns: not with --soak')
     install_sigterm_handler()
+    if args.design_only:
+        out = {'map_section5_s': map_section5(), **batched_peng()}
+        out['targets'] = {f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s':
+                          out['map_section5_s'] < MAP_SECTION5_TARGET_S}
+        text = json.dumps(out, indent=2)
+        print(text)
+        if args.json is not None:
+            args.json.write_text(text + '\n')
+        return 0
     if args.soak is not None:
         try:
             out = soak(args.soak)
@@ -338,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
 def _netns_hosts(stack: contextlib.ExitStack, discovery: str):
     """The namespaces of ``--hosts netns`` (one per process name used here), entered on
     ``stack``; GraphError with one line if they cannot be made."""
-    from hdd_sim import netns
+    from hdd_bringup import netns
 
     why = netns.unavailable()
     if why is not None:
@@ -374,6 +433,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
             print(f'run {r + 1}/{args.repeats}: ' + ', '.join(
                 f'{k} {v[-1]:.1f}' for k, v in runs.items() if v), flush=True)
         study_s = None if args.no_spinstand else spinstand_study()
+        design = {'map_section5_s': map_section5(), **batched_peng()}
     except GraphError as exc:
         print(f'bench.py: error: {exc}', file=sys.stderr)
         return 1
@@ -402,6 +462,9 @@ def _bench(args, scenario, runs, ignored, net) -> int:
         out['spinstand_study_s'] = study_s
         out['targets'][f'spin-stand study < {SPINSTAND_TARGET_S:g} s'] = (
             study_s < SPINSTAND_TARGET_S)
+    out.update(design)
+    out['targets'][f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s'] = (
+        design['map_section5_s'] < MAP_SECTION5_TARGET_S)
     out['runs'] = runs
     out['ignored_messages'] = ignored
     out['setup'] = {

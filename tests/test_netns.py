@@ -1,5 +1,5 @@
 """The graph across emulated hosts: every node and the recorder in a network namespace of its
-own (``hdd_sim.netns``), DDS over UDPv4 on a private bridge.
+own (``hdd_bringup.netns``), DDS over UDPv4 on a private bridge.
 
 Needs root (``ip netns``, ``ip link``); elsewhere the tests skip with one line saying why (the
 two that need no root run anyway). Every test checks that its namespaces are gone afterwards.
@@ -21,14 +21,14 @@ import numpy as np
 import pytest
 from conftest import script_command
 
+from hdd_bag import bag as hbag
+from hdd_bag.recorder_node import recorder_command
+from hdd_bringup import netns
+from hdd_bringup.graph import NodeGraph, load_trace, scenario_parameters, write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_nn.rbf import named_config
-from hdd_sim import bag as hbag
-from hdd_sim import netns
-from hdd_sim.analysis import run_recorded
-from hdd_sim.graph import NodeGraph, load_trace, scenario_parameters, write_params_file
-from hdd_sim.loop import simulate
-from hdd_sim.recorder_node import recorder_command
+from hdd_studies.analysis import run_recorded
+from hdd_studies.section5.loop import simulate
 
 COLUMNS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')
 NODE_NAMES = ('plant', 'controller', 'nn', 'recorder')

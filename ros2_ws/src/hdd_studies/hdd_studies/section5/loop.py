@@ -1,0 +1,109 @@
+"""The in-process servo loop: plant, linear controller and RBF add-on, sample by sample.
+
+This is the reference the distributed graph is checked against: the nodes call the very same
+core objects in the very same order (see ``docs/design.md``):
+
+1. y(k) from the plant, d(k) from the scenario;
+2. u_L(k) = -C(z)(y - d) from the controller, u_NL(k) and f_hat(k) from the NN add-on;
+3. the plant integrates u(k) = u_L(k) + u_NL(k) over [t_k, t_k+1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from hdd_common.metrics import step_metrics
+from hdd_common.protocols import Controller
+from hdd_common.scenario import StepScenario
+from hdd_common.stamps import step_to_ns
+from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace format
+    TRACE_COLUMNS,
+    Trace,
+    read_trace_csv,
+    write_trace_csv,
+)
+from hdd_controller.registry import build_controller
+from hdd_nn.rbf import RbfCompensator, RbfConfig, named_config
+from hdd_plant.factory import build_plant
+
+
+def make_nn_config(name: str, ts_s: float) -> RbfConfig | None:
+    """RBF configuration of scenario flag ``--nn NAME`` (None for ``'off'``)."""
+    if name == 'off':
+        return None
+    return named_config(name)
+
+
+def simulate(scenario: StepScenario, *, substeps: int | None = None,
+             nn_config: RbfConfig | None = None, controller: Controller | None = None
+             ) -> Trace:
+    """Run one scenario in this process.
+
+    Parameters
+    ----------
+    scenario : StepScenario
+        Step height, disturbance switch, NN mode, duration and sample period.
+    substeps : int, optional
+        Plant integration sub-steps per sample (the plant's default if None).
+    nn_config : RbfConfig, optional
+        Overrides the configuration named by ``scenario.nn``.
+    controller : Controller, optional
+        The linear controller (the paper's PID with its default gains if None).
+
+    Returns
+    -------
+    Trace
+        ``scenario.n_steps`` samples.
+    """
+    # The same factories as the plant and controller nodes: graph and loop agree bit for bit.
+    values = dataclasses.asdict(scenario)
+    if substeps is not None:
+        values['substeps'] = substeps
+    _, plant = build_plant('peng', values, nn=scenario.nn)
+    ctrl = (controller if controller is not None
+            else build_controller('pid', {'ts_s': scenario.ts_s}))
+    cfg = nn_config if nn_config is not None else make_nn_config(scenario.nn, scenario.ts_s)
+    nn = RbfCompensator(cfg) if cfg is not None else None
+    n = scenario.n_steps
+    tr = Trace.empty(n, nn.n_nodes if nn is not None else 0)
+    # Python lists are faster than numpy item assignment on this hot path.
+    ys, ds, uls, unls, fts, fhs, piv, vel, ws = ([] for _ in range(9))
+    demand = scenario.demand_um
+    plant.reset()
+    ctrl.reset()
+    if nn is not None:
+        nn.reset()
+    for k in range(n):
+        y = plant.y_um
+        d = demand(k)
+        piv.append(plant.pivot_um)
+        vel.append(plant.pivot_velocity_um_s)
+        u_l = ctrl.update(y, d)
+        if nn is not None:
+            u_nl, f_hat = nn.update(y, d)
+            ws.append(nn.weights_v)
+        else:
+            u_nl = f_hat = 0.0
+        plant.step(u_l + u_nl)
+        ys.append(y)
+        ds.append(d)
+        uls.append(u_l)
+        unls.append(u_nl)
+        fts.append(plant.f_true_v)
+        fhs.append(f_hat)
+    tr.t[:] = [step_to_ns(k, scenario.ts_s) * 1e-9 for k in range(n)]
+    tr.y[:], tr.d[:], tr.u_linear[:], tr.u_nn[:] = ys, ds, uls, unls
+    tr.f_true[:], tr.f_hat[:], tr.pivot[:], tr.pivot_velocity[:] = fts, fhs, piv, vel
+    if ws:
+        tr.weights[:] = np.asarray(ws)
+    return tr
+
+
+def trace_metrics(trace: Trace, scenario: StepScenario) -> dict[str, float | int]:
+    """Step metrics of a run (see :func:`hdd_common.metrics.step_metrics`)."""
+    return step_metrics(trace.t, trace.y, scenario.amplitude_um,
+                        scenario.step_index * scenario.ts_s)
+
+
