@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         report = args.out / 'report.md'
     else:
         from hdd_bringup.graph import GraphError, install_sigterm_handler
-        from hdd_studies.analysis import run_study_from_graph
+        from hdd_studies.section5.graph_study import run_study_from_graph
         install_sigterm_handler()
         try:
             report = run_study_from_graph(args.out, args.bags,

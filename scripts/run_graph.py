@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, scenario, graph_kw) -> int:
     try:
         if args.bag is not None:
-            from hdd_studies.analysis import run_recorded
+            from hdd_studies.section5.graph_study import run_recorded
             run = run_recorded(scenario, args.bag, **graph_kw)
         else:
             run = run_scenario(scenario, **graph_kw)

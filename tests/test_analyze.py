@@ -18,6 +18,7 @@ from hdd_common.scenario import StepScenario
 from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import SpinStandScenario
 from hdd_studies import analysis
+from hdd_studies.section5 import graph_study
 from hdd_studies.section5.loop import make_nn_config, simulate, trace_metrics
 from hdd_studies.section5.reproduction import CASES, run_study
 from hdd_studies.spinstand.loops import stepwise_run
@@ -41,7 +42,7 @@ def study_bags(tmp_path_factory):
     for a in (0.1, 1.0):
         for case, (dist, nn) in CASES.items():
             sc = StepScenario(amplitude_um=a, disturbance=dist, nn=nn, duration_s=0.03)
-            p = d / analysis.bag_name(sc)
+            p = d / graph_study.bag_name(sc)
             out[(a, case)] = (p, sc, _bag(p, sc))
     return out
 
@@ -50,7 +51,7 @@ def test_case_and_bag_names():
     assert analysis.case_of(StepScenario(disturbance='none')) == 'nominal'
     assert analysis.case_of(StepScenario(disturbance='friction')) == 'uncompensated'
     assert analysis.case_of(StepScenario(nn='paper-sim')) == 'nn'
-    assert analysis.bag_name(StepScenario(amplitude_um=0.5, nn='paper-sim')) == 'step_0.5um_nn'
+    assert graph_study.bag_name(StepScenario(amplitude_um=0.5, nn='paper-sim')) == 'step_0.5um_nn'
 
 
 @pytest.mark.parametrize('reader', ['rosbags', 'mcap'])
@@ -213,7 +214,7 @@ def test_several_bags_of_one_case_overlay(study_bags, tmp_path):
 
 def test_report_from_bags(study_bags, tmp_path):
     paths = [p for p, _, _ in study_bags.values()]
-    report = analysis.report_from_bags(paths, tmp_path / 'rep', how='Test runs.')
+    report = graph_study.report_from_bags(paths, tmp_path / 'rep', how='Test runs.')
     text = report.read_text()
     assert 'Test runs.' in text and 'rosbag2 MCAP bags' in text
     assert text.count('| 0.1 |') == 3 and text.count('| 1 |') == 3
@@ -231,7 +232,7 @@ def test_bag_runner_feeds_the_study_from_bags(tmp_path):
         _bag(path, sc)
         written.append(path)
 
-    runner = analysis.bag_runner(fake_graph, tmp_path / 'bags')
+    runner = graph_study.bag_runner(fake_graph, tmp_path / 'bags')
     runs = run_study(tmp_path / 'out', runner=runner, amplitudes=(0.5,), progress=lambda s: None)
     assert [p.name for p in runner.bags] == ['step_0.5um_nominal', 'step_0.5um_uncompensated',
                                              'step_0.5um_nn']
@@ -248,7 +249,7 @@ def test_bag_runner_refuses_an_incomplete_bag(tmp_path):
         with hbag.RunBagWriter(path, hbag.describe_run(sc)[1]) as w:
             w.close('interrupted')
 
-    runner = analysis.bag_runner(broken, tmp_path / 'bags')
+    runner = graph_study.bag_runner(broken, tmp_path / 'bags')
     with pytest.raises(RuntimeError, match="'interrupted'"):
         runner(StepScenario(duration_s=0.01))
 
@@ -256,7 +257,7 @@ def test_bag_runner_refuses_an_incomplete_bag(tmp_path):
 def test_study_through_the_graph_one_step_height(tmp_path):
     """run_study_from_graph end to end (one step height, 30 ms runs): the demo's path."""
     lines = []
-    report = analysis.run_study_from_graph(tmp_path / 'out', tmp_path / 'bags',
+    report = graph_study.run_study_from_graph(tmp_path / 'out', tmp_path / 'bags',
                                            amplitudes=(0.5,), progress=lines.append)
     assert len(lines) == 3 and all('bag ' in ln for ln in lines)
     bags = sorted(p.name for p in (tmp_path / 'bags').iterdir())
@@ -267,7 +268,7 @@ def test_study_through_the_graph_one_step_height(tmp_path):
         np.testing.assert_array_equal(rec.trace.y, simulate(rec.scenario).y)
     assert 'through the ROS 2 graph' in report.read_text()
     with pytest.raises(hbag.BagPathError, match='exists already'):
-        analysis.run_study_from_graph(tmp_path / 'out2', tmp_path / 'bags', amplitudes=(0.5,))
+        graph_study.run_study_from_graph(tmp_path / 'out2', tmp_path / 'bags', amplitudes=(0.5,))
 
 
 @pytest.mark.parametrize('args, text', [

@@ -27,7 +27,7 @@ from hdd_bringup import netns
 from hdd_bringup.graph import NodeGraph, load_trace, scenario_parameters, write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_nn.rbf import named_config
-from hdd_studies.analysis import run_recorded
+from hdd_studies.section5.graph_study import run_recorded
 from hdd_studies.section5.loop import simulate
 
 COLUMNS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')

@@ -416,7 +416,7 @@ def test_missing_bag_gives_one_line_and_exit_2(tmp_path):
 def test_drive_nn_reproduces_a_run_recorded_from_the_graph(tmp_path):
     """End to end: graph + recorder (via hdd_bringup.graph), then the NN replay of that bag."""
     from hdd_bringup.graph import reserve_domain_id
-    from hdd_studies.analysis import run_recorded
+    from hdd_studies.section5.graph_study import run_recorded
 
     sc = StepScenario(amplitude_um=1.0, nn='paper-sim', duration_s=0.02)
     path = tmp_path / 'graph_run'
