@@ -180,7 +180,9 @@ def test_bag_has_what_ros2_bag_needs(nn_run):
     assert st['message_end_time'] == step_to_ns(n - 1, sc.ts_s)
     assert st['chunk_count'] >= 1 and info['chunk_indexes'] == st['chunk_count']
     assert set(info['message_indexed_topics']) == topics
-    assert info['metadata_indexes'] == ['rosbag2']
+    # one rosbag2 record, last; before it the writer's counts records (after chunks)
+    assert info['metadata_indexes'][-1] == 'rosbag2'
+    assert set(info['metadata_indexes'][:-1]) == {hbag.PROGRESS_RECORD}
     rb = info['rosbag2']
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert rb == meta

@@ -133,7 +133,10 @@ def test_a_sigkilled_writer_loses_at_most_the_open_chunk(killed):
             np.testing.assert_array_equal(getattr(rec.trace, f), getattr(ref, f)[:n],
                                           err_msg=f)
     info = hbag.inspect_mcap(out)
-    assert info['statistics']['chunk_count'] >= 1 and info['metadata_indexes'] == ['rosbag2']
+    assert info['statistics']['chunk_count'] >= 1
+    # one rosbag2 record, last; the counts records of the writer after chunks
+    assert info['metadata_indexes'][-1] == 'rosbag2'
+    assert set(info['metadata_indexes'][:-1]) == {hbag.PROGRESS_RECORD}
 
 
 def test_chunks_are_bounded_in_simulated_time(tmp_path):

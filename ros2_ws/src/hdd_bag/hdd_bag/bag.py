@@ -104,6 +104,25 @@ class SampleOrderError(ValueError):
     skipped or beyond the run): it is not written."""
 
 
+def check_split(max_bag_size_bytes: Any, max_bag_duration_s: Any) -> None:
+    """Check the split bounds of a bag (0: no split).
+
+    Raises
+    ------
+    ValueError
+        One line naming the value: a size that is not 0 or an integer of at least
+        :data:`MIN_SPLIT_SIZE_BYTES`, a duration that is not 0 or positive and finite.
+    """
+    if not (isinstance(max_bag_size_bytes, int) and not isinstance(max_bag_size_bytes, bool)
+            and (max_bag_size_bytes == 0 or max_bag_size_bytes >= MIN_SPLIT_SIZE_BYTES)):
+        raise ValueError(f'max_bag_size_bytes must be 0 (no split) or an integer of at least '
+                         f'{MIN_SPLIT_SIZE_BYTES}, got {max_bag_size_bytes!r}')
+    if not (isinstance(max_bag_duration_s, int | float) and math.isfinite(max_bag_duration_s)
+            and max_bag_duration_s >= 0):
+        raise ValueError(f'max_bag_duration_s must be 0 (no split) or positive and finite, '
+                         f'got {max_bag_duration_s!r}')
+
+
 def check_new_bag_path(path: str | Path) -> Path:
     """Return ``path`` as a Path if a new bag can be created there, else raise.
 
@@ -341,6 +360,14 @@ DEFAULT_CHUNK_DURATION_S = 0.1
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
 """Default bound on a chunk's uncompressed size (exceeded by at most one sample's messages)."""
 COMPRESSIONS = ('none', 'zstd')
+MIN_SPLIT_SIZE_BYTES = 16384
+"""Smallest non-zero ``max_bag_size_bytes``: a file's fixed part (schemas, channels, summary,
+the ``rosbag2`` record) is a few kB, so a smaller bound would give a file per sample."""
+PROGRESS_RECORD = 'hdd_servo.counts'
+"""Name of the MCAP metadata record a :class:`RunBagWriter` writes after a chunk when the
+run's ``ignored``/``foreign``/``malformed`` counts changed (and once per file): keys
+``ignored``, ``foreign``, ``malformed`` (JSON objects topic -> count) and ``samples``; what
+:func:`recover_bag` gives a recovered bag."""
 
 _INF_NS = 2**63 - 1
 
@@ -367,63 +394,128 @@ def dump_qos(qos: Sequence | str) -> str:
 
 
 class McapBagStorage:
-    """A rosbag2 (Jazzy) MCAP file and its ``metadata.yaml``, written with the ``mcap``
-    package's writer so that chunking is under control.
+    """A rosbag2 (Jazzy) MCAP bag -- one ``.mcap`` file, or several when split -- and its
+    ``metadata.yaml``, written with the ``mcap`` package's writer so that chunking is under
+    control.
 
-    The file has what rosbag2's MCAP storage writes: profile ``ros2``, ``ros2msg`` schemas,
+    Each file has what rosbag2's MCAP storage writes: profile ``ros2``, ``ros2msg`` schemas,
     ``cdr`` channels with metadata ``offered_qos_profiles`` and ``topic_type_hash``, message
     indexes per chunk, chunk indexes, statistics and the ``rosbag2`` metadata record (the
-    YAML of ``metadata.yaml``, ``ros_distro: jazzy``).
+    YAML of the bag's metadata as of that file's end, ``ros_distro: jazzy``).
 
     A chunk is closed -- written and handed to the kernel (``write(2)``; no ``fsync``) -- before
     a message whose log time is later than the chunk's last one if the chunk then spans
     ``chunk_duration_ns`` of log time or holds ``chunk_size_bytes`` of messages, and on
     :meth:`flush`. Messages of one log time (one sample) are therefore never split over two
     chunks, and a process killed with SIGKILL loses at most the open chunk.
+
+    Splitting (as ``ros2 bag record --max-bag-size / --max-bag-duration``): with
+    ``max_bag_size_bytes`` or ``max_bag_duration_ns`` non-zero, the files are
+    ``NAME_0.mcap``, ``NAME_1.mcap``, ... (rosbag2's names); before a message whose log time
+    is later than the open chunk's last one, if the open file then holds at least
+    ``max_bag_size_bytes`` (closed chunks plus the open chunk's uncompressed messages) or
+    spans ``max_bag_duration_ns`` of log time, the open chunk is closed, the file is
+    finalised (the ``rosbag2`` record, summary and footer: it is a complete MCAP alone) and
+    the next one is opened with every schema and channel registered again. Without splitting
+    the one file is ``NAME.mcap``.
+
+    After every chunk that closes, ``progress()`` (if given) is asked for a ``dict`` of str to
+    str; it is written as an MCAP metadata record :data:`PROGRESS_RECORD` right after the
+    chunk when it differs from the last one written into the open file (so once per file at
+    least), for :func:`recover_bag` to read back from an unfinished file.
     """
 
     def __init__(self, path: Path, *, chunk_duration_ns: int, chunk_size_bytes: int,
-                 compression: str = 'none') -> None:
-        from mcap.writer import CompressionType, Writer
+                 compression: str = 'none', max_bag_size_bytes: int = 0,
+                 max_bag_duration_ns: int = 0, progress=None,
+                 split_custom_data=None) -> None:
+        from mcap.writer import CompressionType
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {", ".join(COMPRESSIONS)}, got '
                              f'{compression!r}')
         if not (chunk_duration_ns > 0 and chunk_size_bytes > 0):
             raise ValueError('chunk duration and size must be positive')
+        if max_bag_size_bytes < 0 or max_bag_duration_ns < 0:
+            raise ValueError('split size and duration must be 0 (no split) or positive')
         self.path = path
         self.chunk_duration_ns = int(chunk_duration_ns)
         self.chunk_size_bytes = int(chunk_size_bytes)
         self.compression = compression
+        self._ctype = CompressionType.ZSTD if compression == 'zstd' else CompressionType.NONE
+        self.max_bag_size_bytes = int(max_bag_size_bytes)
+        self.max_bag_duration_ns = int(max_bag_duration_ns)
+        self.split = bool(self.max_bag_size_bytes or self.max_bag_duration_ns)
+        self.progress = progress
+        self.split_custom_data = split_custom_data
         path.mkdir(mode=0o755)  # FileExistsError: never overwrite
-        self.file = path / f'{path.name}.mcap'
-        self._fh = open(self.file, 'xb')  # noqa: SIM115 - closed in close()
-        self._mcap = Writer(self._fh, chunk_size=2**62,  # chunks are closed here
-                            compression=(CompressionType.ZSTD if compression == 'zstd'
-                                         else CompressionType.NONE))
-        self._mcap.start(profile='ros2', library='hdd_bag.bag (mcap python writer)')
-        self._schemas: dict[str, int] = {}
+        self._connections: list[tuple[str, str, str, str, str]] = []
         self.topics: list[dict] = []  # topic_metadata of metadata.yaml, per channel id - 1
         self.counts: dict[int, int] = {}
         self.custom_data: dict[str, str] = {}
         self.t_min = _INF_NS
         self.t_max = 0
+        self.files: list[dict] = []  # ``files`` of metadata.yaml, the open file last
+        self.file_sizes: list[int] = []  # sizes of the closed files
         self._chunk_first: int | None = None
         self._chunk_last = 0
         self._chunk_bytes = 0
         self.chunks = 0
         self.max_chunk_bytes = 0
         self.closed = False
+        self._open_file()
 
+    # -- files ------------------------------------------------------------------------------
+    @property
+    def file(self) -> Path:
+        """The open (after :meth:`close`: the last) ``.mcap`` file."""
+        return self.path / self.files[-1]['path']
+
+    def _open_file(self) -> None:
+        from mcap.writer import Writer
+        i = len(self.files)
+        name = f'{self.path.name}_{i}.mcap' if self.split else f'{self.path.name}.mcap'
+        self._fh = open(self.path / name, 'xb')  # noqa: SIM115 - closed in _finish_file()
+        self._mcap = Writer(self._fh, chunk_size=2**62,  # chunks are closed here
+                            compression=self._ctype)
+        self._mcap.start(profile='ros2', library='hdd_bag.bag (mcap python writer)')
+        self._schemas: dict[str, int] = {}
+        for topic, msgtype, text, qos, rihs01 in self._connections:
+            self._register(topic, msgtype, text, qos, rihs01)
+        self.files.append({'path': name, 't_min': _INF_NS, 't_max': 0, 'message_count': 0})
+        self._last_progress: dict | None = None
+
+    def _register(self, topic: str, msgtype: str, text: str, qos: str, rihs01: str) -> int:
+        sid = self._schemas.get(msgtype)
+        if sid is None:
+            sid = self._mcap.register_schema(msgtype, 'ros2msg', text.encode('utf-8'))
+            self._schemas[msgtype] = sid
+        return self._mcap.register_channel(topic, 'cdr', sid, {
+            'offered_qos_profiles': qos, 'topic_type_hash': rihs01})
+
+    def _finish_file(self) -> None:
+        """Write the ``rosbag2`` record, summary and footer of the open file and close it."""
+        info = self.metadata()
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(info).strip()})
+        self._mcap.finish()
+        self._fh.close()
+        self.file_sizes.append(self.file.stat().st_size)
+
+    def _split_due(self, t_ns: int) -> bool:
+        if not self.split:
+            return False
+        f = self.files[-1]
+        if self.max_bag_duration_ns and t_ns - f['t_min'] >= self.max_bag_duration_ns:
+            return True
+        return bool(self.max_bag_size_bytes
+                    and self._fh.tell() + self._chunk_bytes >= self.max_bag_size_bytes)
+
+    # -- writing ----------------------------------------------------------------------------
     def add_connection(self, topic: str, msgtype: str, *, msgdef: str, rihs01: str,
                        offered_qos_profiles: Sequence | str) -> int:
         """Register a channel (and its schema once per type); returns the channel id."""
-        sid = self._schemas.get(msgtype)
-        if sid is None:
-            sid = self._mcap.register_schema(msgtype, 'ros2msg', msgdef.encode('utf-8'))
-            self._schemas[msgtype] = sid
         qos = dump_qos(offered_qos_profiles)
-        cid = self._mcap.register_channel(topic, 'cdr', sid, {
-            'offered_qos_profiles': qos, 'topic_type_hash': rihs01})
+        cid = self._register(topic, msgtype, msgdef, qos, rihs01)
+        self._connections.append((topic, msgtype, msgdef, qos, rihs01))
         self.topics.append({'name': topic, 'type': msgtype, 'serialization_format': 'cdr',
                             'offered_qos_profiles': qos, 'type_description_hash': rihs01})
         self.counts[cid] = 0
@@ -436,11 +528,17 @@ class McapBagStorage:
     def write(self, cid: int, t_ns: int, data: bytes) -> None:
         """Write one message (log time = publish time = ``t_ns``)."""
         first = self._chunk_first
-        if first is not None and t_ns > self._chunk_last and (
-                t_ns - first >= self.chunk_duration_ns
-                or self._chunk_bytes >= self.chunk_size_bytes):
-            self.flush()
-            first = None
+        if first is not None and t_ns > self._chunk_last:
+            split = self._split_due(t_ns)
+            if (split or t_ns - first >= self.chunk_duration_ns
+                    or self._chunk_bytes >= self.chunk_size_bytes):
+                self.flush()
+                first = None
+                if split:
+                    if self.split_custom_data is not None:
+                        self.custom_data.update(self.split_custom_data(self.files[-1]['path']))
+                    self._finish_file()
+                    self._open_file()
         self._mcap.add_message(cid, t_ns, data, t_ns)
         if first is None:
             self._chunk_first = t_ns
@@ -449,22 +547,40 @@ class McapBagStorage:
         self.counts[cid] += 1
         self.t_min = min(self.t_min, t_ns)
         self.t_max = max(self.t_max, t_ns)
+        f = self.files[-1]
+        f['message_count'] += 1
+        f['t_min'] = min(f['t_min'], t_ns)
+        f['t_max'] = max(f['t_max'], t_ns)
 
     def flush(self) -> None:
-        """Close the open chunk (if it holds a message) and hand the file to the kernel."""
-        if self._chunk_first is not None:
+        """Close the open chunk (if it holds a message), write the progress record if it
+        changed, and hand the file to the kernel."""
+        wrote = self._chunk_first is not None
+        if wrote:
             self.chunks += 1
             self.max_chunk_bytes = max(self.max_chunk_bytes, self._chunk_bytes)
         self._mcap.flush()
         self._chunk_first = None
         self._chunk_bytes = 0
+        if wrote and self.progress is not None:
+            rec = dict(self.progress())
+            if rec != self._last_progress:
+                self._mcap.add_metadata(PROGRESS_RECORD, rec)
+                self._fh.flush()
+                self._last_progress = rec
 
     def metadata(self) -> dict:
-        """``rosbag2_bagfile_information`` as rosbag2 Jazzy writes it."""
+        """``rosbag2_bagfile_information`` as rosbag2 Jazzy writes it (every file so far)."""
         count = sum(self.counts.values())
         start = self.t_min if count else 0
         duration = max(0, self.t_max - start) if count else 0
-        name = self.file.name
+        files = []
+        for f in self.files:
+            n = f['message_count']
+            files.append({'path': f['path'],
+                          'starting_time': {'nanoseconds_since_epoch': f['t_min'] if n else 0},
+                          'duration': {'nanoseconds': f['t_max'] - f['t_min'] if n else 0},
+                          'message_count': n})
         return {
             'version': 9,
             'storage_identifier': 'mcap',
@@ -476,23 +592,21 @@ class McapBagStorage:
                 for i, tm in enumerate(self.topics)],
             'compression_format': '',
             'compression_mode': '',
-            'relative_file_paths': [name],
-            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
-                       'duration': {'nanoseconds': duration}, 'message_count': count}],
+            'relative_file_paths': [f['path'] for f in self.files],
+            'files': files,
             'custom_data': dict(self.custom_data) or None,
             'ros_distro': 'jazzy',
         }
 
     def close(self) -> None:
-        """Write the ``rosbag2`` record, the summary and ``metadata.yaml``. Idempotent."""
+        """Write the last file's ``rosbag2`` record and summary, then ``metadata.yaml``.
+        Idempotent."""
         if self.closed:
             return
         self.closed = True
         self.flush()
+        self._finish_file()
         info = self.metadata()
-        self._mcap.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(info).strip()})
-        self._mcap.finish()
-        self._fh.close()
         meta = self.path / 'metadata.yaml'
         tmp = self.path / 'metadata.yaml.tmp'
         tmp.write_text(_dump_yaml({'rosbag2_bagfile_information': info}), 'utf-8')
@@ -527,6 +641,13 @@ class RunBagWriter:
         1 MiB; exceeded by at most one sample's messages).
     compression : str
         ``'none'`` or ``'zstd'`` (chunk compression, which rosbag2 and Foxglove read).
+    max_bag_size_bytes : int
+        Split the bag into ``NAME_0.mcap``, ``NAME_1.mcap``, ... once a file holds this many
+        bytes (0: no split; else at least :data:`MIN_SPLIT_SIZE_BYTES`), as rosbag2's
+        ``--max-bag-size``; see :class:`McapBagStorage`.
+    max_bag_duration_s : float
+        Split once a file spans this much simulated time (0: no split), as rosbag2's
+        ``--max-bag-duration``.
 
     Attributes
     ----------
@@ -550,7 +671,8 @@ class RunBagWriter:
                  recorder: str = 'hdd_bag.bag',
                  chunk_duration_s: float = DEFAULT_CHUNK_DURATION_S,
                  chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
-                 compression: str = 'none') -> None:
+                 compression: str = 'none', max_bag_size_bytes: int = 0,
+                 max_bag_duration_s: float = 0.0) -> None:
         if description is not None and not isinstance(description, RunDescription):
             raise TypeError('description must be a hdd_common.describe.RunDescription (see '
                             f'describe_run), got {type(description).__name__}')
@@ -571,9 +693,12 @@ class RunBagWriter:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {", ".join(COMPRESSIONS)}, got '
                              f'{compression!r}')
+        check_split(max_bag_size_bytes, max_bag_duration_s)
         self.chunk_duration_ns = max(1, round(chunk_duration_s * NS_PER_S))
         self.chunk_size_bytes = chunk_size_bytes
         self.compression = compression
+        self.max_bag_size_bytes = int(max_bag_size_bytes)
+        self.max_bag_duration_ns = round(max_bag_duration_s * NS_PER_S)
         self.extra: dict[str, Any] = {}
         self._writer = None
         self._conns: dict[str, Any] = {}
@@ -593,8 +718,41 @@ class RunBagWriter:
         self.path = check_new_bag_path(self.path)
         self._writer = McapBagStorage(self.path, chunk_duration_ns=self.chunk_duration_ns,
                                       chunk_size_bytes=self.chunk_size_bytes,
-                                      compression=self.compression)
+                                      compression=self.compression,
+                                      max_bag_size_bytes=self.max_bag_size_bytes,
+                                      max_bag_duration_ns=self.max_bag_duration_ns,
+                                      progress=self.progress_record,
+                                      split_custom_data=self._split_custom_data)
+        self._set_custom_data(self.run_record('interrupted'))
         return self
+
+    def progress_record(self) -> dict[str, str]:
+        """The :data:`PROGRESS_RECORD` metadata: the counts so far and the complete samples."""
+        rec = {k: json.dumps(getattr(self, k), sort_keys=True) for k in COUNT_KINDS}
+        rec['samples'] = str(self.complete_samples)
+        return rec
+
+    def _split_custom_data(self, file_name: str) -> dict[str, str]:
+        # a file that is not the last: the run so far, as if it had stopped here
+        run = self.run_record('interrupted')
+        run['extra'] = {**self.extra, 'split_file': file_name, 'continued': True}
+        return self._set_custom_data(run)
+
+    def _set_custom_data(self, run: dict) -> dict[str, str]:
+        d = self.description
+        custom = {
+            KEY_FORMAT: BAG_FORMAT,
+            KEY_RUN_ID: json.dumps(d.run_id if d else None),
+            KEY_SCENARIO: config_to_json(bag_scenario(d) if d else None),
+            KEY_PLANT: config_to_json({'model': d.plant_model, 'params': d.plant_params}
+                                      if d else None),
+            KEY_CONTROLLER: config_to_json(d.controller if d else None),
+            KEY_NN_CONFIG: config_to_json(d.nn_config if d else None),
+            KEY_RUN: config_to_json(run),
+        }
+        for k, v in custom.items():
+            self._writer.set_custom_data(k, v)
+        return custom
 
     def flush(self) -> None:
         """Close the open chunk and write it to the file now (e.g. after the descriptions,
@@ -661,18 +819,9 @@ class RunBagWriter:
         status = status or self.status()
         if status not in RUN_STATUSES:
             raise ValueError(f'status must be one of {", ".join(RUN_STATUSES)}, got {status!r}')
-        w = self._writer
-        d = self.description
-        w.set_custom_data(KEY_FORMAT, BAG_FORMAT)
-        w.set_custom_data(KEY_RUN_ID, json.dumps(d.run_id if d else None))
-        w.set_custom_data(KEY_SCENARIO, config_to_json(bag_scenario(d) if d else None))
-        w.set_custom_data(KEY_PLANT, config_to_json(
-            {'model': d.plant_model, 'params': d.plant_params} if d else None))
-        w.set_custom_data(KEY_CONTROLLER, config_to_json(d.controller if d else None))
-        w.set_custom_data(KEY_NN_CONFIG, config_to_json(d.nn_config if d else None))
-        w.set_custom_data(KEY_RUN, config_to_json(self.run_record(status)))
+        self._set_custom_data(self.run_record(status))
         self.closed = True
-        w.close()
+        self._writer.close()
 
     # -- connections ------------------------------------------------------------------------
     def has_topic(self, name: str) -> bool:
@@ -1038,9 +1187,14 @@ def _config_from_custom(custom: dict[str, str], path: Path):
 
 
 def mcap_file(path: str | Path) -> Path:
-    """The ``.mcap`` file of a bag directory (from ``metadata.yaml``; checked with
-    :func:`check_bag`)."""
+    """The first ``.mcap`` file of a bag directory (the only one unless it is split; from
+    ``metadata.yaml``, checked with :func:`bag_files`)."""
     return check_bag(path)
+
+
+def mcap_files(path: str | Path) -> list[Path]:
+    """Every ``.mcap`` file of a bag directory, in order (:func:`bag_files`)."""
+    return bag_files(path)
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedRun:
@@ -1057,7 +1211,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> RecordedR
     """
     from rosbags.highlevel import AnyReader
     p = Path(path)
-    f = check_bag(p)
+    f = check_bag(p)  # every file checked; named in the error
     custom = dict(bag_metadata(p).get('custom_data') or {})
     scenario, nn, run = _config_from_custom(custom, p)
     want = set(topics) if topics is not None else None
@@ -1086,23 +1240,30 @@ def read_bag_mcap(path: str | Path, topics: Iterable[str] | None = None) -> Reco
     """
     p = Path(path)
     if p.is_dir() or not p.exists():
-        f = check_bag(p)
+        files = bag_files(p)
     else:
-        f, p = check_mcap_file(p), p.parent
-    try:
-        msgs, types, custom = _read_mcap(f, topics)
-    except Exception as exc:  # noqa: BLE001 - whatever the reader raises on a damaged file
-        raise BagReadError(f'{str(f)!r}: cannot read the bag ({_one_line(exc)})') from None
-    scenario, nn, run = _config_from_custom(custom, f)
+        files, p = [check_mcap_file(p)], p.parent
+    msgs: dict[str, list] = {}
+    types: dict[str, str] = {}
+    custom: dict[str, str] = {}
+    want = list(topics) if topics is not None else None
+    for f in files:  # in order: a split bag's files follow each other in log time
+        try:
+            custom = _read_mcap(f, want, msgs, types)
+        except Exception as exc:  # noqa: BLE001 - whatever the reader raises on a damaged file
+            raise BagReadError(f'{str(f)!r}: cannot read the bag ({_one_line(exc)})') from None
+    # the last file's rosbag2 record is the bag's final metadata
+    scenario, nn, run = _config_from_custom(custom, files[-1])
     return RecordedRun(p, scenario, nn, run, msgs, types, 'mcap', custom)
 
 
-def _read_mcap(f: Path, topics: Iterable[str] | None):
+def _read_mcap(f: Path, want: list[str] | None, msgs: dict[str, list],
+               types: dict[str, str]) -> dict[str, str]:
+    """Add one MCAP file's messages to ``msgs`` (and its types); return the ``custom_data``
+    of its ``rosbag2`` record."""
     import yaml
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    msgs: dict[str, list] = {}
-    types: dict[str, str] = {}
     custom: dict[str, str] = {}
     with open(f, 'rb') as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
@@ -1113,15 +1274,14 @@ def _read_mcap(f: Path, topics: Iterable[str] | None):
         summary = reader.get_summary()
         if summary is not None:
             for ch in summary.channels.values():
-                if topics is None or ch.topic in topics:
+                if want is None or ch.topic in want:
                     types[ch.topic] = summary.schemas[ch.schema_id].name
                     msgs.setdefault(ch.topic, [])
-        want = list(topics) if topics is not None else None
         if want is None or want:
             for _schema, channel, message, decoded in reader.iter_decoded_messages(
                     topics=want, log_time_order=True):
                 msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
-    return msgs, types, custom
+    return custom
 
 
 def _by_step(items: list[tuple[int, Any]], ts_s: float) -> dict[int, Any]:
@@ -1395,21 +1555,30 @@ def check_mcap_file(f: Path, bag: Path | None = None) -> Path:
     return f
 
 
-def check_bag(path: str | Path) -> Path:
-    """Check a bag directory (``metadata.yaml`` and a whole ``.mcap``); return the file.
+def bag_files(path: str | Path) -> list[Path]:
+    """Check a bag directory (``metadata.yaml`` and every ``.mcap`` it lists, whole); return
+    the storage files in order (one, ``NAME.mcap``, or those of a split bag,
+    ``NAME_0.mcap``, ``NAME_1.mcap``, ...).
 
     Raises
     ------
     BagReadError
-        See :func:`bag_metadata` and :func:`check_mcap_file`.
+        See :func:`bag_metadata` and :func:`check_mcap_file`; also ``relative_file_paths``
+        empty or naming anything but files of the directory.
     """
     p = Path(path)
     info = bag_metadata(p)
     files = info['relative_file_paths']
-    if len(files) != 1 or not isinstance(files[0], str):
-        raise BagReadError(f'{str(p / "metadata.yaml")!r}: a bag of this project has exactly '
-                           f'one storage file, it lists {files!r}')
-    return check_mcap_file(p / files[0], p)
+    if not files or not all(isinstance(x, str) and x and Path(x).name == x for x in files):
+        raise BagReadError(f'{str(p / "metadata.yaml")!r}: relative_file_paths must list the '
+                           f'storage files of the bag directory, it lists {files!r}')
+    return [check_mcap_file(p / x, p) for x in files]
+
+
+def check_bag(path: str | Path) -> Path:
+    """Check a bag directory as :func:`bag_files` does; return its first storage file (the
+    only one unless the bag is split)."""
+    return bag_files(path)[0]
 
 
 @dataclass
@@ -1424,6 +1593,8 @@ class RecoveredBag:
     expected_samples: int
     lost_bytes: int
     status: str
+    files: int = 1
+    counts: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 def _scan_records(fh, size: int):
@@ -1441,20 +1612,68 @@ def _scan_records(fh, size: int):
         pos += 9 + length
 
 
+def _source_files(src: Path) -> list[Path]:
+    """The storage files of an unfinished (or finalised) bag, in order: those
+    ``metadata.yaml`` lists, or without a readable one the directory's ``NAME.mcap`` or
+    ``NAME_0.mcap``, ``NAME_1.mcap``, ... (a split bag's)."""
+    import re
+    if not src.is_dir():
+        return [src]
+    try:
+        info = bag_metadata(src)
+        return [src / f for f in info['relative_file_paths']]
+    except BagReadError:  # no or a malformed metadata.yaml: the directory's .mcap files
+        pass
+    found = sorted(src.glob('*.mcap'))
+    if len(found) <= 1:
+        return found
+    split = [re.fullmatch(r'(.*)_(\d+)\.mcap', f.name) for f in found]
+    stems = {m.group(1) for m in split if m is not None}
+    if None in split or len(stems) != 1:
+        raise BagReadError(f'{str(src)!r}: needs one .mcap file or the files NAME_0.mcap, '
+                           f'NAME_1.mcap, ... of a split bag, has {[f.name for f in found]!r}')
+    by_index = sorted((int(m.group(2)), f) for m, f in zip(split, found, strict=True))
+    if [i for i, _ in by_index] != list(range(len(by_index))):
+        raise BagReadError(f'{str(src)!r}: the files of a split bag must be numbered 0, 1, '
+                           f'..., has {[f.name for _, f in by_index]!r}')
+    return [f for _, f in by_index]
+
+
+def _counts_of(record: dict[str, str] | None) -> dict[str, dict[str, int]] | None:
+    """The counts of a :data:`PROGRESS_RECORD` (None if absent or malformed)."""
+    if record is None:
+        return None
+    out = {}
+    try:
+        for kind in COUNT_KINDS:
+            d = json.loads(record[kind])
+            if not (isinstance(d, dict) and all(isinstance(k, str) and isinstance(v, int)
+                                                for k, v in d.items())):
+                return None
+            out[kind] = d
+    except (KeyError, TypeError, json.JSONDecodeError):
+        return None
+    return out
+
+
 def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none',
                 recorder: str = 'scripts/bag.py recover') -> RecoveredBag:
     """Rebuild a complete, finalised bag ``out`` from an unfinished (or cut) one.
 
-    Reads the source's ``.mcap`` record by record without seeking to a summary (none may
-    exist), keeps every whole chunk whose CRC matches, and writes its schemas, channels
-    (with their QoS metadata) and messages, in order, into a new bag through
-    :class:`RunBagWriter`. The run's configuration is rebuilt from the recorded description
-    messages (:func:`hdd_common.describe.run_description`), the ``hdd_servo.run`` record says
-    ``status 'recovered'`` with the samples whose every message survived; the per-topic
-    ``ignored``/``foreign``/``malformed`` counts of the source, written only on finalising,
-    are lost. Per-sample messages of a sample whose measurement was lost are dropped
-    (``extra.dropped_unmeasured``), so the result passes :func:`check_run`. The source is only
-    read.
+    Reads the source's storage files in order (one ``NAME.mcap``, or a split bag's
+    ``NAME_0.mcap``, ``NAME_1.mcap``, ...) record by record without seeking to a summary
+    (the last file may have none), keeps every whole chunk whose CRC matches up to the first
+    file that ends without its data end (cut) or holds a damaged chunk, and writes the
+    schemas, channels (with their QoS metadata) and messages, in order, into a new,
+    unsplit bag through :class:`RunBagWriter`. The run's configuration is rebuilt from the
+    recorded description messages (:func:`hdd_common.describe.run_description`), the
+    ``hdd_servo.run`` record says ``status 'recovered'`` with the samples whose every
+    message survived; the per-topic ``ignored``/``foreign``/``malformed`` counts are those of
+    the last :data:`PROGRESS_RECORD` kept (written by the recorder after each chunk in which
+    they changed; ``extra.counts_recovered`` says whether there was one), plus the messages
+    recover itself could not write. Per-sample messages of a sample whose measurement was
+    lost are dropped (``extra.dropped_unmeasured``), so the result passes :func:`check_run`.
+    The source is only read.
 
     Raises
     ------
@@ -1469,68 +1688,72 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
     from mcap.data_stream import ReadDataStream
     from mcap.exceptions import McapError
     from mcap.opcode import Opcode
-    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
     from mcap.stream_reader import breakup_chunk
 
     src = Path(source)
     dst = check_new_bag_path(out)
     if not src.exists():
         raise BagReadError(f'{str(src)!r}: no such bag directory')
-    if src.is_dir():
-        try:
-            info = bag_metadata(src)
-            files = [src / f for f in info['relative_file_paths']]
-        except BagReadError:  # no or a malformed metadata.yaml: the directory's .mcap
-            files = sorted(src.glob('*.mcap'))
-        if len(files) != 1:
-            raise BagReadError(f'{str(src)!r}: needs exactly one .mcap file, has '
-                               f'{[f.name for f in files]!r}')
-        f = files[0]
-    else:
-        f = src
-    if not f.is_file():
-        raise BagReadError(f'{str(f)!r}: no such storage file')
-    size = f.stat().st_size
-    schemas: dict[int, Any] = {}
-    channels: dict[int, Any] = {}
-    messages: list[tuple[int, int, bytes]] = []
+    files = _source_files(src)
+    if not files:
+        raise BagReadError(f'{str(src)!r}: needs one .mcap file, has none')
+    qos_of: dict[str, str | None] = {}  # topic -> offered_qos_profiles, first seen
+    messages: list[tuple[str, int, bytes]] = []
+    progress: dict[str, str] | None = None
     chunks = 0
-    end = len(MCAP_MAGIC)
-    with open(f, 'rb') as fh:
-        if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise BagReadError(f'{str(f)!r}: not an MCAP file (no MCAP magic)')
-        for pos, opcode, body in _scan_records(fh, size):
-            try:
-                recs: list = []
-                if opcode == Opcode.CHUNK:
-                    recs = breakup_chunk(Chunk.read(ReadDataStream(BytesIO(body))),
-                                         validate_crc=True)
-                    chunks += 1
-                elif opcode == Opcode.SCHEMA:
-                    recs = [Schema.read(ReadDataStream(BytesIO(body)))]
-                elif opcode == Opcode.CHANNEL:
-                    recs = [Channel.read(ReadDataStream(BytesIO(body)))]
-                elif opcode == Opcode.DATA_END:
-                    end = pos + 9 + len(body)
-                    break
-            except (McapError, ValueError, EOFError, IndexError) as exc:
-                if opcode == Opcode.CHUNK:
-                    break  # a damaged chunk: keep what came before
-                raise BagReadError(f'{str(f)!r}: damaged record at byte {pos} '
-                                   f'({_one_line(exc)})') from None
-            for r in recs:
-                if isinstance(r, Schema):
-                    schemas[r.id] = r
-                elif isinstance(r, Channel):
-                    channels[r.id] = r
-                elif isinstance(r, Message):
-                    messages.append((r.channel_id, r.log_time, r.data))
-            end = pos + 9 + len(body)
+    lost = 0
+    read_files = 0
+    for i, f in enumerate(files):
+        if not f.is_file():
+            raise BagReadError(f'{str(f)!r}: no such storage file')
+        size = f.stat().st_size
+        channels: dict[int, Any] = {}
+        end = len(MCAP_MAGIC)
+        whole = False
+        with open(f, 'rb') as fh:
+            if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise BagReadError(f'{str(f)!r}: not an MCAP file (no MCAP magic)')
+            read_files += 1
+            for pos, opcode, body in _scan_records(fh, size):
+                try:
+                    recs: list = []
+                    if opcode == Opcode.CHUNK:
+                        recs = breakup_chunk(Chunk.read(ReadDataStream(BytesIO(body))),
+                                             validate_crc=True)
+                        chunks += 1
+                    elif opcode == Opcode.SCHEMA:
+                        recs = [Schema.read(ReadDataStream(BytesIO(body)))]
+                    elif opcode == Opcode.CHANNEL:
+                        recs = [Channel.read(ReadDataStream(BytesIO(body)))]
+                    elif opcode == Opcode.METADATA:
+                        recs = [Metadata.read(ReadDataStream(BytesIO(body)))]
+                    elif opcode == Opcode.DATA_END:
+                        end = pos + 9 + len(body)
+                        whole = True
+                        break
+                except (McapError, ValueError, EOFError, IndexError) as exc:
+                    if opcode == Opcode.CHUNK:
+                        break  # a damaged chunk: keep what came before
+                    raise BagReadError(f'{str(f)!r}: damaged record at byte {pos} '
+                                       f'({_one_line(exc)})') from None
+                for r in recs:
+                    if isinstance(r, Channel):
+                        channels[r.id] = r
+                        qos_of.setdefault(r.topic, r.metadata.get('offered_qos_profiles'))
+                    elif isinstance(r, Message) and r.channel_id in channels:
+                        messages.append((channels[r.channel_id].topic, r.log_time, r.data))
+                    elif isinstance(r, Metadata) and r.name == PROGRESS_RECORD:
+                        progress = r.metadata
+                end = pos + 9 + len(body)
+        if not whole:  # the file written last (cut), or a damaged one: nothing after it
+            lost += size - end + sum(g.stat().st_size for g in files[i + 1:] if g.is_file())
+            break
     if not messages:
-        raise BagReadError(f'{str(f)!r}: no whole chunk with a message; nothing to recover')
+        raise BagReadError(f'{str(files[0])!r}: no whole chunk with a message; nothing to '
+                           'recover')
     frames: dict[str, Any] = {}
-    for cid, _t, data in messages:
-        name = channels[cid].topic if cid in channels else None
+    for name, _t, data in messages:
         if name in (t.name for t in tp.DESCRIPTION_TOPICS) and name not in frames:
             try:
                 frames[name] = decode(name, data)
@@ -1541,20 +1764,20 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
     if plant is not None:
         desc = run_description(plant, frames.get(tp.CONTROLLER_DESCRIPTION.name),
                                frames.get(tp.NN_DESCRIPTION.name))
+    counts = _counts_of(progress)
     w = RunBagWriter(dst, desc, recorder=recorder, compression=compression)
     with w:
-        for ch in channels.values():
-            if ch.topic in TOPICS_BY_NAME:
-                qos = ch.metadata.get('offered_qos_profiles')
-                w.add_topic(ch.topic, [qos] if qos else ())
+        for topic, qos in qos_of.items():
+            if topic in TOPICS_BY_NAME:
+                w.add_topic(topic, [qos] if qos else ())
+        for kind, per in (counts or {}).items():
+            getattr(w, kind).update(per)
         # The recorder writes messages as they are taken, topic by topic, so a chunk boundary
         # can leave a later topic's message of sample k in the kept chunks and the
         # measurement of k in the lost one: keep per-sample messages of measured samples only.
-        measured = sum(1 for cid, _t, _d in messages
-                       if cid in channels and channels[cid].topic == tp.MEASUREMENT.name)
+        measured = sum(1 for name, _t, _d in messages if name == tp.MEASUREMENT.name)
         dropped = 0
-        for cid, _t, data in messages:
-            name = channels[cid].topic if cid in channels else None
+        for name, _t, data in messages:
             if name not in TOPICS_BY_NAME:
                 continue
             try:
@@ -1566,19 +1789,23 @@ def recover_bag(source: str | Path, out: str | Path, *, compression: str = 'none
                 w.write_raw(name, data, frame)
             except (SampleOrderError, ValueError, wire.WireError):
                 w.count('ignored', name)
-        w.extra.update({'recovered_from': str(src), 'chunks': chunks,
-                        'lost_bytes': size - end, 'dropped_unmeasured': dropped})
+        w.extra.update({'recovered_from': str(src), 'files': read_files, 'chunks': chunks,
+                        'lost_bytes': lost, 'dropped_unmeasured': dropped,
+                        'counts_recovered': counts is not None})
         w.close('recovered')
     return RecoveredBag(dst, src, chunks, sum(w.counts.values()), w.complete_samples,
-                        w.n_samples, size - end, 'recovered')
+                        w.n_samples, lost, 'recovered', read_files,
+                        {k: dict(getattr(w, k)) for k in COUNT_KINDS})
 
 
 def bag_info(path: str | Path) -> dict:
     """What ``scripts/bag.py info`` shows, as plain data (from ``metadata.yaml`` and the
-    MCAP summary): files, size, storage, duration, start and end, message count, topics
-    with type, count and serialization format, the run's description and status."""
+    MCAP summaries): files, size, storage, duration, start and end, message count, chunks
+    (summed over the files), topics with type, count and serialization format, the run's
+    description and status, and ``file_info``: per storage file its size, messages, chunks
+    and first and last log time (from the file's own statistics)."""
     p = Path(path)
-    f = check_bag(p)
+    files = bag_files(p)
     meta = bag_metadata(p)
     start = int(meta.get('starting_time', {}).get('nanoseconds_since_epoch', 0))
     dur = int(meta.get('duration', {}).get('nanoseconds', 0))
@@ -1590,12 +1817,23 @@ def bag_info(path: str | Path) -> dict:
         except (TypeError, json.JSONDecodeError):
             return None
 
-    try:
-        mc = inspect_mcap(f)
-    except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged file
-        raise BagReadError(f'{str(f)!r}: cannot read the MCAP summary '
-                           f'({_one_line(exc)})') from None
-    st = mc.get('statistics') or {}
+    chunk_count = 0
+    compressions: set[str] = set()
+    per_file = []
+    for f in files:
+        try:
+            mc = inspect_mcap(f)
+        except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged file
+            raise BagReadError(f'{str(f)!r}: cannot read the MCAP summary '
+                               f'({_one_line(exc)})') from None
+        st = mc.get('statistics') or {}
+        chunk_count += int(st.get('chunk_count') or 0)
+        compressions |= set(mc.get('chunk_compressions', ()))
+        per_file.append({'path': f.name, 'size_bytes': f.stat().st_size,
+                         'message_count': st.get('message_count'),
+                         'chunk_count': st.get('chunk_count'),
+                         'start_ns': st.get('message_start_time'),
+                         'end_ns': st.get('message_end_time')})
     topics = [{'name': t['topic_metadata']['name'], 'type': t['topic_metadata']['type'],
                'count': int(t['message_count']),
                'serialization_format': t['topic_metadata'].get('serialization_format', ''),
@@ -1611,8 +1849,9 @@ def bag_info(path: str | Path) -> dict:
         'start_ns': start,
         'end_ns': start + dur,
         'message_count': int(meta.get('message_count', 0)),
-        'chunk_count': st.get('chunk_count'),
-        'compression': sorted({c for c in mc.get('chunk_compressions', ())}),
+        'chunk_count': chunk_count,
+        'compression': sorted(compressions),
+        'file_info': per_file,
         'topics': topics,
         'run_id': js(KEY_RUN_ID),
         'scenario': js(KEY_SCENARIO),

@@ -45,7 +45,12 @@ is created. The bag is written in MCAP chunks of at most ``chunk_duration_s`` si
 seconds (default 0.1) or ``chunk_size_bytes`` (default 1 MiB), each written to the file when
 it closes: an acknowledgement means the sample is in the writer (the open chunk), not on
 disk, so a SIGKILL, which allows no finalising, loses at most the open chunk, and
-``scripts/bag.py recover`` rebuilds a finalised bag from the rest.
+``scripts/bag.py recover`` rebuilds a finalised bag from the rest. With ``max_bag_size_bytes``
+or ``max_bag_duration_s`` the bag is split into ``NAME_0.mcap``, ``NAME_1.mcap``, ... as
+``ros2 bag record --max-bag-size / --max-bag-duration`` splits, each file a complete MCAP
+once the next one is opened. The ``ignored``/``foreign``/``malformed`` counts so far are
+written after every chunk in which they changed (an MCAP metadata record
+``hdd_servo.counts``), so a recovered bag keeps them.
 
 Exit codes: 0 the run was recorded completely; 130 stopped by SIGINT/SIGTERM (the bag holds
 every sample up to the stop); 1 the plant vanished, the timeout expired or the recording
@@ -108,7 +113,9 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
                         startup_timeout_s: float | None = None,
                         chunk_duration_s: float | None = None,
                         chunk_size_bytes: int | None = None,
-                        compression: str | None = None) -> list[str]:
+                        compression: str | None = None,
+                        max_bag_size_bytes: int | None = None,
+                        max_bag_duration_s: float | None = None) -> list[str]:
     """``--ros-args`` parameter overrides (``['-p', 'name:=value', ...]``) of a recorder.
 
     Parameters
@@ -131,6 +138,9 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
     chunk_duration_s, chunk_size_bytes, compression : optional
         The bag's MCAP chunking (default: the node's, 100 ms of simulated time, 1 MiB,
         ``'none'``); see :class:`hdd_bag.bag.McapBagStorage`.
+    max_bag_size_bytes, max_bag_duration_s : optional
+        Split the bag into several files by size or simulated duration (default: the
+        node's, 0 = no split).
     """
     p: dict[str, Any] = {'bag_path': str(bag_path)}
     if run_id:
@@ -150,6 +160,10 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         p['chunk_size_bytes'] = int(chunk_size_bytes)
     if compression is not None:
         p['compression'] = str(compression)
+    if max_bag_size_bytes is not None:
+        p['max_bag_size_bytes'] = int(max_bag_size_bytes)
+    if max_bag_duration_s is not None:
+        p['max_bag_duration_s'] = float(max_bag_duration_s)
     return ros_overrides(p)
 
 
@@ -169,8 +183,8 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
     python : str, optional
         Interpreter (default ``sys.executable``).
     **storage
-        ``chunk_duration_s``, ``chunk_size_bytes``, ``compression`` (see
-        :func:`recorder_parameters`).
+        ``chunk_duration_s``, ``chunk_size_bytes``, ``compression``, ``max_bag_size_bytes``,
+        ``max_bag_duration_s`` (see :func:`recorder_parameters`).
     """
     return [python or sys.executable, '-m', 'hdd_bag.recorder_node', '--ros-args',
             *recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
@@ -273,6 +287,13 @@ class RecorderNode(Node):
         ParamSpec('chunk_size_bytes', hbag.DEFAULT_CHUNK_SIZE_BYTES,
                   'uncompressed bytes after which a chunk closes at the next sample'),
         ParamSpec('compression', 'none', "MCAP chunk compression, 'none' or 'zstd'"),
+        ParamSpec('max_bag_size_bytes', 0,
+                  'split the bag into NAME_0.mcap, NAME_1.mcap, ... once a file holds this '
+                  'many bytes, at the next sample (0: no split; else at least '
+                  f'{hbag.MIN_SPLIT_SIZE_BYTES}), as ros2 bag record --max-bag-size'),
+        ParamSpec('max_bag_duration_s', 0.0,
+                  'split the bag once a file spans this many simulated seconds (0: no '
+                  'split), as ros2 bag record --max-bag-duration'),
         ParamSpec('startup_timeout_s', 120.0,
                   'wall-clock seconds to wait for a run to start before the recorder '
                   "finalises an empty bag and exits 1 (longer than the plant's)"),
@@ -309,9 +330,16 @@ class RecorderNode(Node):
                 'a positive number of bytes')
         require(g['compression'] in hbag.COMPRESSIONS, 'compression', g['compression'],
                 "'none' or 'zstd'")
+        size, duration = g['max_bag_size_bytes'], g['max_bag_duration_s']
+        require(size == 0 or size >= hbag.MIN_SPLIT_SIZE_BYTES, 'max_bag_size_bytes', size,
+                f'0 (no split) or at least {hbag.MIN_SPLIT_SIZE_BYTES} bytes')
+        require(math.isfinite(duration) and duration >= 0.0, 'max_bag_duration_s', duration,
+                '0 (no split) or positive and finite simulated seconds')
         self.storage_options = {'chunk_duration_s': float(g['chunk_duration_s']),
                                 'chunk_size_bytes': int(g['chunk_size_bytes']),
-                                'compression': g['compression']}
+                                'compression': g['compression'],
+                                'max_bag_size_bytes': int(size),
+                                'max_bag_duration_s': float(duration)}
         require(g['plant_model'] in ('', 'peng', 'spinstand'), 'plant_model', g['plant_model'],
                 "'peng', 'spinstand' or empty")
         require(g['disturbance'] in ('', *DISTURBANCES), 'disturbance', g['disturbance'],
@@ -519,6 +547,9 @@ class _Loop:
     def _open(self, desc: RunDescription | None) -> None:
         self.writer = hbag.RunBagWriter(self.path, desc, recorder='hdd_bag.recorder_node',
                                         **self.node.storage_options)
+        # the writer's counts are the loop's: written after every chunk in which they change
+        for kind, per in self.counts.items():
+            setattr(self.writer, kind, per)
         self.writer.open()
         self.writer.add_topic(tp.RECORDER_ACK,
                               [hbag.qos_from_rclpy(qos_for(tp.RECORDER_ACK))])
