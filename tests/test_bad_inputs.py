@@ -111,6 +111,18 @@ CASES = [
     (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
                                        'chunk_duration_s:=0.0'], 2,
      'recorder: invalid parameter chunk_duration_s=0.0'),
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
+                                       'max_bag_size_bytes:=-1'], 2,
+     'recorder: invalid parameter max_bag_size_bytes=-1: must be 0 (no split) or at least'),
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
+                                       'max_bag_size_bytes:=100'], 2,
+     'recorder: invalid parameter max_bag_size_bytes=100'),
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
+                                       'max_bag_duration_s:=-0.5'], 2,
+     'recorder: invalid parameter max_bag_duration_s=-0.5: must be 0 (no split)'),
+    (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
+                                       'max_bag_duration_s:=.inf'], 2,
+     'recorder: invalid parameter max_bag_duration_s=inf'),
 ]
 
 

@@ -366,8 +366,8 @@ the ``rosbag2`` record) is a few kB, so a smaller bound would give a file per sa
 PROGRESS_RECORD = 'hdd_servo.counts'
 """Name of the MCAP metadata record a :class:`RunBagWriter` writes after a chunk when the
 run's ``ignored``/``foreign``/``malformed`` counts changed (and once per file): keys
-``ignored``, ``foreign``, ``malformed`` (JSON objects topic -> count) and ``samples``; what
-:func:`recover_bag` gives a recovered bag."""
+``ignored``, ``foreign``, ``malformed`` (JSON objects topic -> count, the messages not
+written so far); what :func:`recover_bag` gives a recovered bag."""
 
 _INF_NS = 2**63 - 1
 
@@ -438,6 +438,8 @@ class McapBagStorage:
         if max_bag_size_bytes < 0 or max_bag_duration_ns < 0:
             raise ValueError('split size and duration must be 0 (no split) or positive')
         self.path = path
+        self._chunk_extra = 0  # bytes of schema and channel records in the open chunk
+        self._chunk_messages = 0
         self.chunk_duration_ns = int(chunk_duration_ns)
         self.chunk_size_bytes = int(chunk_size_bytes)
         self.compression = compression
@@ -466,6 +468,12 @@ class McapBagStorage:
 
     # -- files ------------------------------------------------------------------------------
     @property
+    def open_chunk_start_ns(self) -> int | None:
+        """Log time of the open chunk's first message (None: no open chunk): what a SIGKILL
+        now would take away starts there."""
+        return self._chunk_first
+
+    @property
     def file(self) -> Path:
         """The open (after :meth:`close`: the last) ``.mcap`` file."""
         return self.path / self.files[-1]['path']
@@ -486,11 +494,16 @@ class McapBagStorage:
 
     def _register(self, topic: str, msgtype: str, text: str, qos: str, rihs01: str) -> int:
         sid = self._schemas.get(msgtype)
+        data = text.encode('utf-8')
         if sid is None:
-            sid = self._mcap.register_schema(msgtype, 'ros2msg', text.encode('utf-8'))
+            sid = self._mcap.register_schema(msgtype, 'ros2msg', data)
             self._schemas[msgtype] = sid
-        return self._mcap.register_channel(topic, 'cdr', sid, {
-            'offered_qos_profiles': qos, 'topic_type_hash': rihs01})
+            # the schema record (in the open chunk): opcode, length, id, three strings
+            self._chunk_extra += 9 + 2 + 12 + len(msgtype.encode()) + 7 + len(data)
+        meta = {'offered_qos_profiles': qos, 'topic_type_hash': rihs01}
+        self._chunk_extra += 9 + 4 + 8 + len(topic.encode()) + 3 + 4 + sum(
+            8 + len(k.encode()) + len(v.encode()) for k, v in meta.items())
+        return self._mcap.register_channel(topic, 'cdr', sid, meta)
 
     def _finish_file(self) -> None:
         """Write the ``rosbag2`` record, summary and footer of the open file and close it."""
@@ -507,7 +520,16 @@ class McapBagStorage:
         if self.max_bag_duration_ns and t_ns - f['t_min'] >= self.max_bag_duration_ns:
             return True
         return bool(self.max_bag_size_bytes
-                    and self._fh.tell() + self._chunk_bytes >= self.max_bag_size_bytes)
+                    and self.file_bytes() >= self.max_bag_size_bytes)
+
+    def file_bytes(self) -> int:
+        """Bytes of the open file's data section once the open chunk is written: what is in
+        the file plus the open chunk uncompressed (its records, message indexes and
+        header); ``max_bag_size_bytes`` bounds it."""
+        if self._chunk_first is None:
+            return self._fh.tell()
+        return (self._fh.tell() + 60 + self._chunk_extra + self._chunk_bytes
+                + 16 * self._chunk_messages + 15 * len(self._connections))
 
     # -- writing ----------------------------------------------------------------------------
     def add_connection(self, topic: str, msgtype: str, *, msgdef: str, rihs01: str,
@@ -544,6 +566,7 @@ class McapBagStorage:
             self._chunk_first = t_ns
         self._chunk_last = max(self._chunk_last, t_ns)
         self._chunk_bytes += len(data) + 31  # + the message record's header
+        self._chunk_messages += 1
         self.counts[cid] += 1
         self.t_min = min(self.t_min, t_ns)
         self.t_max = max(self.t_max, t_ns)
@@ -562,6 +585,9 @@ class McapBagStorage:
         self._mcap.flush()
         self._chunk_first = None
         self._chunk_bytes = 0
+        self._chunk_messages = 0
+        if wrote:  # an empty chunk is not written: its schemas and channels stay in it
+            self._chunk_extra = 0
         if wrote and self.progress is not None:
             rec = dict(self.progress())
             if rec != self._last_progress:
@@ -727,10 +753,8 @@ class RunBagWriter:
         return self
 
     def progress_record(self) -> dict[str, str]:
-        """The :data:`PROGRESS_RECORD` metadata: the counts so far and the complete samples."""
-        rec = {k: json.dumps(getattr(self, k), sort_keys=True) for k in COUNT_KINDS}
-        rec['samples'] = str(self.complete_samples)
-        return rec
+        """The :data:`PROGRESS_RECORD` metadata: the counts so far."""
+        return {k: json.dumps(getattr(self, k), sort_keys=True) for k in COUNT_KINDS}
 
     def _split_custom_data(self, file_name: str) -> dict[str, str]:
         # a file that is not the last: the run so far, as if it had stopped here
@@ -999,7 +1023,7 @@ def describe_run(scenario: Any, nn_config: Any = None, *, run_id: str = 'in-proc
 def write_trace_bag(path: str | Path, trace, scenario: Any, nn_config: Any = None,
                     recorder: str = 'hdd_bag.bag.write_trace_bag', *,
                     run_id: str = 'in-process', controller=None,
-                    substeps: int | None = None) -> Path:
+                    substeps: int | None = None, **storage: Any) -> Path:
     """Write an in-process :class:`hdd_common.trace.Trace` as a bag of the graph's topics.
 
     The bag has the same topics, types, stamps, descriptions and configuration records as one
@@ -1018,6 +1042,9 @@ def write_trace_bag(path: str | Path, trace, scenario: Any, nn_config: Any = Non
         The add-on's configuration (None: off; then ``u_nn``/``nn_state`` are not written).
     run_id, controller, substeps
         See :func:`describe_run`.
+    **storage
+        ``chunk_duration_s``, ``chunk_size_bytes``, ``compression``, ``max_bag_size_bytes``,
+        ``max_bag_duration_s`` of :class:`RunBagWriter`.
 
     Returns
     -------
@@ -1031,7 +1058,8 @@ def write_trace_bag(path: str | Path, trace, scenario: Any, nn_config: Any = Non
     n = int(trace.step.size)
     enc_m, enc_c, enc_n = wire.MEASUREMENT.encode, wire.CONTROL.encode, wire.NN_STATE.encode
     enc_t, enc_k = wire.PLANT_TRUTH.encode, wire.CLOCK.encode
-    with RunBagWriter(path, dataclasses.replace(desc, n_samples=n), recorder=recorder) as bw:
+    with RunBagWriter(path, dataclasses.replace(desc, n_samples=n), recorder=recorder,
+                      **storage) as bw:
         for name, data in msgs:
             bw.write_raw(name, data)
         for k in range(n):
