@@ -6,7 +6,10 @@
 
 ``recover`` rebuilds a finalised bag from an unfinished one (a recorder killed with SIGKILL):
 every whole chunk, the metadata rebuilt from the recorded descriptions, run status
-``recovered``. It never writes into the source. See ``docs/recording.md`` and
+``recovered``, and the run's ignored/foreign/malformed counts as of the last closed chunk.
+Both take split bags (``NAME_0.mcap``, ``NAME_1.mcap``, ...): ``info`` lists every file,
+``recover`` keeps every finalised file and the whole chunks of the cut one. It never writes
+into the source. See ``docs/recording.md`` and
 :func:`hdd_bag.bag.recover_bag`.
 """
 

@@ -1,13 +1,15 @@
 """rosbag2 MCAP bags of servo runs: writing, reading back into a trace, checking, recovering.
 
 A bag of this project is a rosbag2 directory ``PATH/`` holding ``metadata.yaml`` and
-``PATH.mcap`` (profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``, channel
-metadata ``offered_qos_profiles`` and ``topic_type_hash``, the ``rosbag2`` metadata record,
-message indexes and statistics, ``ros_distro: jazzy``), written by :class:`McapBagStorage`
-with the ``mcap`` package's writer in chunks of bounded simulated duration and size, each
-written to the file when it closes, so that ``ros2 bag info`` and ``ros2 bag play`` accept it
-and a writer killed with SIGKILL loses only its open chunk (:func:`recover_bag` rebuilds a
-finalised bag from the rest; ``scripts/bag.py``: :func:`bag_main`). The messages are the
+``PATH.mcap`` -- or, split by size or duration as rosbag2 splits, ``PATH_0.mcap``,
+``PATH_1.mcap``, ..., each a complete MCAP -- (profile ``ros2``, schema encoding ``ros2msg``,
+message encoding ``cdr``, channel metadata ``offered_qos_profiles`` and ``topic_type_hash``,
+the ``rosbag2`` metadata record, message indexes and statistics, ``ros_distro: jazzy``),
+written by :class:`McapBagStorage` with the ``mcap`` package's writer in chunks of bounded
+simulated duration and size, each written to the file when it closes, so that ``ros2 bag info``
+and ``ros2 bag play`` accept it and a writer killed with SIGKILL loses only its open chunk
+(:func:`recover_bag` rebuilds a finalised bag from the rest; ``scripts/bag.py``:
+:func:`bag_main`). The messages are the
 graph's own ``hdd_interfaces`` types; each
 channel's schema is the type's ``.msg`` text (:func:`hdd_common.wire.msg_definitions`) followed
 by the definitions it depends on (``std_msgs/Header``, ``builtin_interfaces/Time``), so rosbags'
@@ -362,7 +364,7 @@ DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
 COMPRESSIONS = ('none', 'zstd')
 MIN_SPLIT_SIZE_BYTES = 16384
 """Smallest non-zero ``max_bag_size_bytes``: a file's fixed part (schemas, channels, summary,
-the ``rosbag2`` record) is a few kB, so a smaller bound would give a file per sample."""
+the ``rosbag2`` record) is some 20 kB, so a much smaller bound would give a file per sample."""
 PROGRESS_RECORD = 'hdd_servo.counts'
 """Name of the MCAP metadata record a :class:`RunBagWriter` writes after a chunk when the
 run's ``ignored``/``foreign``/``malformed`` counts changed (and once per file): keys
