@@ -289,3 +289,15 @@ def test_sos_non_finite_input_raises_and_keeps_state():
     with pytest.raises(FloatingPointError, match=r'u_L\(3\) = nan'):
         ctrl.update(math.nan, 0.0)
     assert ctrl.update(0.3, 0.1) == fresh.update(0.3, 0.1)
+
+
+@pytest.mark.parametrize('make', [lambda: PidController(PidParams()),
+                                  lambda: section6_controller()],
+                         ids=['pid', 'section6'])
+def test_state_space_realises_the_frequency_response(make):
+    ctrl = make()
+    a, b, c, d = ctrl.state_space()
+    f_hz = np.array([1.0, 37.0, 420.0, 2900.0])
+    z = np.exp(2j * np.pi * f_hz * ctrl.ts_s)
+    h = np.array([c @ np.linalg.solve(zk * np.eye(len(b)) - a, b) + d for zk in z])
+    np.testing.assert_allclose(h, ctrl.frequency_response(f_hz), rtol=1e-9)

@@ -23,6 +23,7 @@ import numpy as np
 from scipy import signal
 
 from hdd_common.stamps import check_ts_s
+from hdd_common.statespace import StateSpace, series
 
 __all__ = [
     'SECTION6_DEN_FACTORS',
@@ -191,6 +192,22 @@ class PidController:
                + kdn * np.polymul(zm1, zm1)
                + kits * np.polymul([1.0, 0.0], dpole))
         return num / den[0], den / den[0]
+
+    def state_space(self) -> StateSpace:
+        """(A, B, C, D) of C(z): e -> C(z) e (u_L is its negative), from
+        :meth:`transfer_function`.
+
+        Returns
+        -------
+        a : ndarray, shape (2, 2)
+        b, c : ndarray, shape (2,)
+        d : float
+        """
+        from scipy import signal
+
+        num, den = self.transfer_function()
+        a, b, c, d = signal.tf2ss(num, den)
+        return a, b[:, 0], c[0], float(d[0, 0])
 
     def frequency_response(self, f_hz) -> np.ndarray:
         """C(e^{j 2 pi f T_s}) evaluated branch by branch from (13).
@@ -432,6 +449,21 @@ class SosController:
     def n_sections(self) -> int:
         """Number of second-order sections."""
         return len(self._coef)
+
+    def state_space(self) -> StateSpace:
+        """(A, B, C, D) of C(z): e -> C(z) e (u_L is its negative), the sections in direct form
+        II transposed, in series in the order :meth:`update` runs them.
+
+        Returns
+        -------
+        a : ndarray, shape (2 n_sections, 2 n_sections)
+        b, c : ndarray, shape (2 n_sections,)
+        d : float
+        """
+        # DF2T section: out = b0 x + s0; s0' = b1 x - a1 out + s1; s1' = b2 x - a2 out.
+        return series((np.array([[-a1, 1.0], [-a2, 0.0]]), np.array([b1 - a1 * b0, b2 - a2 * b0]),
+                       np.array([1.0, 0.0]), b0)
+                      for b0, b1, b2, a1, a2 in self._coef)
 
     def reset(self) -> None:
         """Zero all section states."""

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from hdd_common.statespace import series
+
 
 @dataclass(frozen=True)
 class Section:
@@ -100,20 +102,7 @@ def cascade_state_space(
     d : float
         Direct feedthrough (0 when any section is strictly proper).
     """
-    a = np.zeros((0, 0))
-    b = np.zeros(0)
-    c = np.zeros(0)
-    d = 1.0
-    for sec in sections:
-        ai, bi, ci, di = section_state_space(sec)
-        n = a.shape[0]
-        a_new = np.zeros((n + 2, n + 2))
-        a_new[:n, :n] = a
-        a_new[n:, :n] = np.outer(bi, c)
-        a_new[n:, n:] = ai
-        a, b = a_new, np.concatenate([b, bi * d])
-        c, d = np.concatenate([di * c, ci]), di * d
-    return a, b, c, d
+    return series(section_state_space(sec) for sec in sections)
 
 
 def frequency_response(f_hz, sections: tuple[Section, ...] = GR_SECTIONS) -> np.ndarray:
