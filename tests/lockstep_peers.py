@@ -7,10 +7,14 @@ exact copy of ``u_linear(k-1)`` (a duplicate of a past message), a ``u_linear`` 
 the awaited t_k+1 and a garbage value, a ``u_linear`` stamped far beyond the run, a copy of
 ``u_nn(k-1)`` (with ``--nn``), a copy of ``measurement(k-1)`` (a stale measurement for the
 controller and NN) and a truncated ``u_linear``. It prints what it injected as one JSON line
-and exits 0 on the run end (1 if the run ended before it could inject).
+and exits 0 on the run end (1 if the run ended before it could inject). On stderr it says
+``inject: matched the plant`` once the plant's readers are discovered and its hellos arrive,
+and ``inject: ready`` once every peer's readers are discovered and ``--settle`` has passed
+(a test can hold the run until then).
 
 ``rogue``: answers every measurement of the plant with a ``u_linear`` of ``--value`` V stamped
-with that measurement's (the awaited) t_k, from the moment it is matched.
+with that measurement's (the awaited) t_k, from the moment it is matched. On stderr it says
+``rogue: matched the plant`` once it sees the plant's reader and receives its hellos.
 
 ``ack``: a stand-in for the recorder. It joins the run of the first hello, answers it on
 ``/hdd/recorder_ack`` once it is matched with the plant, and acknowledges sample k when
@@ -44,6 +48,12 @@ def _readers(node: Node, topic: str) -> set[str]:
     return {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
 
 
+def _say(role: str, text: str, said: set[str], key: str | None = None) -> None:
+    """One readiness line on stderr (once per ``key``), for tests that wait on it."""
+    said.add(key or text)
+    print(f'{role}: {text}', file=sys.stderr, flush=True)
+
+
 def inject(args: argparse.Namespace, node: Node) -> int:
     outs = [tp.MEASUREMENT, tp.U_LINEAR] + ([tp.U_NN] if args.nn else [])
     pubs = {t.name: create_publisher(node, t) for t in outs}
@@ -54,15 +64,23 @@ def inject(args: argparse.Namespace, node: Node) -> int:
     waiter = _waiter(node, [*outs, tp.RUN_END])
     last: dict[str, dict[int, bytes]] = {t.name: {} for t in outs}
     ready_at = None
+    said = set()  # the readiness lines already printed
     injected = None
     deadline = time.monotonic() + args.timeout
     while time.monotonic() < deadline:
         if ready_at is None and all(need[n] <= _readers(node, n) for n in pubs):
             ready_at = time.monotonic() + args.settle
+        if ('plant' in said and 'ready' not in said and ready_at is not None
+                and time.monotonic() >= ready_at):
+            _say('inject', 'ready', said)
         for i in waiter.wait(0.05):
             name = waiter.names[i]
             while (r := waiter.take_raw(i)) is not None:
                 buf = r[0]
+                if (name == tp.MEASUREMENT.name and 'plant' not in said
+                        and all('plant' in _readers(node, n) for n in pubs
+                                if 'plant' in need[n])):
+                    _say('inject', 'matched the plant', said, 'plant')  # a hello or a sample
                 if name == tp.RUN_END.name:
                     if injected is None:
                         print(f'run ended before the injection (ready {ready_at is not None}, '
@@ -101,6 +119,7 @@ def rogue(args: argparse.Namespace, node: Node) -> int:
     pub = create_publisher(node, tp.U_LINEAR)
     waiter = _waiter(node, [tp.MEASUREMENT, tp.RUN_END])
     sent = 0
+    said: set[str] = set()
     deadline = time.monotonic() + args.timeout
     while time.monotonic() < deadline:
         for i in waiter.wait(0.1):
@@ -109,6 +128,8 @@ def rogue(args: argparse.Namespace, node: Node) -> int:
                 if i == 1:
                     print(json.dumps({'sent': sent}), flush=True)
                     return 0
+                if not said and 'plant' in _readers(node, tp.U_LINEAR.name):
+                    _say('rogue', 'matched the plant', said)  # its hello or sample arrived
                 if not f.frame_id and 'plant' in _readers(node, tp.U_LINEAR.name):
                     pub.publish(wire.CONTROL.encode(f.sec, f.nanosec, args.value))
                     sent += 1

@@ -153,10 +153,24 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
 # --------------------------------------------------------------------------------------------
 
 def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, tmp_path):
-    # 30000 samples (about 10 s): room for the injector's own discovery on a loaded machine
-    sc = StepScenario(nn='paper-sim', duration_s=3.0)
+    # No long run for the injector's discovery: the plant comes first (it repeats its hello
+    # until its peers answer), the injector matches it, then the peers start; the plant is
+    # held (SIGSTOP, its inputs wait) from step 0 until the injector has found the peers too.
+    sc = StepScenario(nn='paper-sim', duration_s=0.5)  # 5000 samples
+    pfile = write_params(graph.log_dir / 'params.yaml', scenario_parameters(
+        sc, trace_path=tmp_path / 't.npz', run_id='test-run', timeout_s=60.0,
+        startup_timeout_s=120.0))
+    graph.start_node('plant', params_files=[pfile])
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
-    _start(graph, sc, tmp_path / 't.npz')
+    _wait_for_log(graph, 'injector', 'inject: matched the plant')
+    for name in ('controller', 'nn'):
+        graph.start_node(name, params_files=[pfile])
+    _wait_for_log(graph, 'plant', 'step 0')
+    os.killpg(graph.pid('plant'), signal.SIGSTOP)
+    try:
+        _wait_for_log(graph, 'injector', 'inject: ready')
+    finally:
+        os.killpg(graph.pid('plant'), signal.SIGCONT)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     injected = json.loads(res.processes['injector'].stdout.strip().splitlines()[-1])
