@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,35 @@ def graph(ros_domain, tmp_path):
 def peer_command(*args: str) -> list[str]:
     """argv of a test peer (fault injector, fake recorder) of ``tests/lockstep_peers.py``."""
     return [sys.executable, str(PEERS), *args]
+
+
+_GATED = """\
+import importlib, pathlib, sys, time
+gate, module = pathlib.Path(sys.argv[1]), sys.argv[2]
+main = importlib.import_module(module).main
+gate.with_suffix('.imported').touch()
+while not gate.exists():
+    time.sleep(0.01)
+sys.argv = [module.rsplit('.', 1)[1], *sys.argv[3:]]
+sys.exit(main())
+"""
+
+
+def gated_command(argv: list[str], gate: Path) -> list[str]:
+    """``argv`` (``python -m <package>.<node> ...``) that imports its module, touches
+    ``gate.with_suffix('.imported')``, waits until ``gate`` exists and only then runs the node's
+    ``main()``: a test can pay a node's slow imports in advance and then start it at once."""
+    assert argv[1] == '-m', argv
+    return [argv[0], '-c', _GATED, str(gate), argv[2], *argv[3:]]
+
+
+def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
+    """Wait until ``path`` exists (``proc``, a Popen, must not end meanwhile)."""
+    end = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, f'{proc.args[:3]} ended (code {proc.returncode})'
+        assert time.monotonic() < end, f'no {path} within {timeout} s'
+        time.sleep(0.02)
 
 
 def script_command(name: str, *args: str) -> list[str]:

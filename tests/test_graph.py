@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import peer_command, script_command
+from conftest import gated_command, peer_command, script_command, wait_for_file
 
 from hdd_bringup.graph import (
     NODES,
@@ -211,13 +211,26 @@ def _second_graph_params(graph, sc: StepScenario, trace: Path) -> Path:
 
 
 def test_a_second_graph_joining_mid_run_leaves_the_first_intact(graph, tmp_path):
-    sc = StepScenario(nn='paper-sim', duration_s=3.0)
-    _start(graph, sc, tmp_path / 't.npz', run_id='first-run')
-    _wait_for_log(graph, 'plant', 'step 0')
+    # No long first run to outlast the second graph's start: the second plant imports its
+    # modules in advance; the first loop is held (its controller stopped, the plant waits for
+    # u_linear) from the moment the second plant starts until it has gone.
+    sc = StepScenario(nn='paper-sim', duration_s=0.5)  # 5000 samples: checks at 1000, 2000..
+    _start(graph, sc, tmp_path / 't.npz', run_id='first-run', timeout_s=60.0)
     pfile = _second_graph_params(graph, StepScenario(nn='paper-sim', duration_s=0.2),
                                  tmp_path / 't2.npz')
-    for name in ('plant', 'controller', 'nn'):
-        graph.start(f'{name}2', node_command(*NODES[name], params_files=[pfile]))
+    gate = graph.log_dir / 'plant2.go'
+    plant2 = graph.start('plant2', gated_command(
+        node_command(*NODES['plant'], params_files=[pfile]), gate))
+    wait_for_file(gate.with_suffix('.imported'), plant2)
+    _wait_for_log(graph, 'plant', 'step 0')
+    os.killpg(graph.pid('controller'), signal.SIGSTOP)
+    try:
+        gate.touch()
+        for name in ('controller', 'nn'):
+            graph.start(f'{name}2', node_command(*NODES[name], params_files=[pfile]))
+        plant2.wait(timeout=120)
+    finally:
+        os.killpg(graph.pid('controller'), signal.SIGCONT)
     res = graph.wait(timeout_s=300, until=['plant', 'plant2'])
     assert res.processes['plant'].returncode == 0, res.describe()
     tr, summary = load_trace(tmp_path / 't.npz')
