@@ -67,6 +67,23 @@ def _wait_for_log(graph, name: str, text: str, timeout: float = 120.0) -> None:
     raise AssertionError(f'{name} did not log {text!r} within {timeout} s')
 
 
+def _start_gated(graph, names, pfile: Path) -> list[tuple[Path, subprocess.Popen]]:
+    """Start nodes that import their modules now and run once :func:`_open` says so."""
+    gated = []
+    for name in names:
+        gate = graph.log_dir / f'{name}.go'
+        gated.append((gate, graph.start(name, gated_command(
+            node_command(*NODES[name], params_files=[pfile]), gate))))
+    return gated
+
+
+def _open(gated: list[tuple[Path, subprocess.Popen]]) -> None:
+    for gate, proc in gated:
+        wait_for_file(gate.with_suffix('.imported'), proc)
+    for gate, _ in gated:
+        gate.touch()
+
+
 # --------------------------------------------------------------------------------------------
 # The graph computes what the in-process loop computes
 # --------------------------------------------------------------------------------------------
@@ -162,9 +179,9 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
         startup_timeout_s=120.0))
     graph.start_node('plant', params_files=[pfile])
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
+    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
     _wait_for_log(graph, 'injector', 'inject: matched the plant')
-    for name in ('controller', 'nn'):
-        graph.start_node(name, params_files=[pfile])
+    _open(peers)
     _wait_for_log(graph, 'plant', 'step 0')
     os.killpg(graph.pid('plant'), signal.SIGSTOP)
     try:
