@@ -14,7 +14,7 @@ and ``inject: ready`` once every peer's readers are discovered and ``--settle`` 
 
 ``rogue``: answers every measurement of the plant with a ``u_linear`` of ``--value`` V stamped
 with that measurement's (the awaited) t_k, from the moment it is matched. On stderr it says
-``rogue: matched the plant`` once it sees the plant's reader and receives its hellos.
+``rogue: matched the plant`` once its writer matched the plant's reader and a hello arrived.
 
 ``ack``: a stand-in for the recorder. It joins the run of the first hello, answers it on
 ``/hdd/recorder_ack`` once it is matched with the plant, and acknowledges sample k when
@@ -128,7 +128,8 @@ def rogue(args: argparse.Namespace, node: Node) -> int:
                 if i == 1:
                     print(json.dumps({'sent': sent}), flush=True)
                     return 0
-                if not said and 'plant' in _readers(node, tp.U_LINEAR.name):
+                if (not said and 'plant' in _readers(node, tp.U_LINEAR.name)
+                        and pub.get_subscription_count() > 0):  # the plant's is the one reader
                     _say('rogue', 'matched the plant', said)  # its hello or sample arrived
                 if not f.frame_id and 'plant' in _readers(node, tp.U_LINEAR.name):
                     pub.publish(wire.CONTROL.encode(f.sec, f.nanosec, args.value))

@@ -204,10 +204,16 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
 
 
 def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_path):
-    sc = StepScenario(nn='paper-sim', duration_s=1.0)
+    # The rogue matches the plant before the peers even start (the plant repeats its hello
+    # until they answer): it answers from the first sample on, and a short run suffices.
+    sc = StepScenario(nn='paper-sim', duration_s=0.3)  # 3000 samples
+    pfile = write_params(graph.log_dir / 'params.yaml', scenario_parameters(
+        sc, trace_path=tmp_path / 't.npz', run_id='test-run', startup_timeout_s=120.0))
+    graph.start_node('plant', params_files=[pfile])
     graph.start('rogue', peer_command('rogue', '--value', '5.0'))
-    _wait_for_log(graph, 'rogue', '', timeout=5)
-    _start(graph, sc, tmp_path / 't.npz')
+    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
+    _wait_for_log(graph, 'rogue', 'rogue: matched the plant')
+    _open(peers)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
