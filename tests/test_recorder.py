@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import gated_command, wait_for_file
 from rosbag_helpers import (
     PY,
     FakePlant,
@@ -525,17 +526,27 @@ def test_spinstand_graph_is_recorded_like_a_section5_run(domain, tmp_path):
 def test_a_second_plant_started_mid_run_leaves_the_recording_intact(domain, tmp_path):
     """A real second plant on the domain while the first graph runs: it cannot start (the
     first graph's peers serve their own run) and the first recording stays exact."""
-    sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=1.0)
+    # No long first run to outlast the second plant's start: it imports its modules in
+    # advance, and the first loop is held (its controller stopped: the plant waits for
+    # u_linear, the recorder runs on) from the second plant's start until it has gone.
+    sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.5)  # 5000 samples
     path = tmp_path / 'run'
     listener = Listener()
-    g = Graph(sc, path, run_id=new_run_id())
-    second = None
+    g = Graph(sc, path, run_id=new_run_id(), plant_timeout_s=60.0)
+    gate = tmp_path / 'plant2.go'
+    second = start(gated_command([PY, '-m', 'hdd_plant.plant_node', '--ros-args', '-p',
+                                  'wait_for_recorder:=true', '-p', 'duration_s:=0.01', '-p',
+                                  'startup_timeout_s:=20.0', '-p',
+                                  f"run_id:='{new_run_id()}'"], gate))
     try:
+        wait_for_file(gate.with_suffix('.imported'), second)
         listener.wait_for(300)
-        second = start([PY, '-m', 'hdd_plant.plant_node', '--ros-args', '-p',
-                        'wait_for_recorder:=true', '-p', 'duration_s:=0.01', '-p',
-                        'startup_timeout_s:=20.0', '-p', f"run_id:='{new_run_id()}'"])
-        rc2, _, err2 = stop(second, timeout=60)
+        g.signal(signal.SIGSTOP, ['controller'])
+        try:
+            gate.touch()
+            rc2, _, err2 = stop(second, timeout=60)
+        finally:
+            g.signal(signal.SIGCONT, ['controller'])
         res = g.wait(timeout=300)
     finally:
         g.close()
@@ -545,6 +556,7 @@ def test_a_second_plant_started_mid_run_leaves_the_recording_intact(domain, tmp_
     assert {k: v[0] for k, v in res.items()} == dict.fromkeys(res, 0), \
         {k: v[2][-400:] for k, v in res.items()}
     assert rc2 == 1, err2
+    assert 'plant: error: collision: another plant runs ' in err2  # it met the first one
     ref = simulate(sc)
     rec = hbag.read_bag(path)
     assert rec.run['status'] == 'complete' and hbag.check_run(rec) == []
