@@ -132,8 +132,9 @@ def test_missing_controller_is_a_timeout_naming_the_topic(graph, tmp_path):
     params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('nn', params_files=[pfile])
+    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the NN's
     _wait_for_log(graph, 'nn', 'waiting for the plant')  # only the controller is missing
-    graph.start_node('plant', params_files=[pfile])
+    _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     plant = res.processes['plant']
     assert plant.returncode == 1 and not plant.stopped
