@@ -323,8 +323,9 @@ def test_recorder_is_a_required_peer_of_the_handshake(graph, tmp_path):
                                  startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('controller', params_files=[pfile])
+    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the controller's
     _wait_for_log(graph, 'controller', 'waiting for the plant')
-    graph.start_node('plant', params_files=[pfile])
+    _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     assert res.processes['plant'].returncode == 1
     assert ('plant: error: timeout: no message on /hdd/recorder_ack answering the start '
