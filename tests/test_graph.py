@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import peer_command, script_command
+from conftest import gated_command, peer_command, script_command, wait_for_file
 
 from hdd_bringup.graph import (
     NODES,
@@ -65,6 +65,23 @@ def _wait_for_log(graph, name: str, text: str, timeout: float = 120.0) -> None:
         assert name in graph.running(), f'{name} ended before logging {text!r}'
         time.sleep(0.02)
     raise AssertionError(f'{name} did not log {text!r} within {timeout} s')
+
+
+def _start_gated(graph, names, pfile: Path) -> list[tuple[Path, subprocess.Popen]]:
+    """Start nodes that import their modules now and run once :func:`_open` says so."""
+    gated = []
+    for name in names:
+        gate = graph.log_dir / f'{name}.go'
+        gated.append((gate, graph.start(name, gated_command(
+            node_command(*NODES[name], params_files=[pfile]), gate))))
+    return gated
+
+
+def _open(gated: list[tuple[Path, subprocess.Popen]]) -> None:
+    for gate, proc in gated:
+        wait_for_file(gate.with_suffix('.imported'), proc)
+    for gate, _ in gated:
+        gate.touch()
 
 
 # --------------------------------------------------------------------------------------------
@@ -115,8 +132,9 @@ def test_missing_controller_is_a_timeout_naming_the_topic(graph, tmp_path):
     params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('nn', params_files=[pfile])
+    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the NN's
     _wait_for_log(graph, 'nn', 'waiting for the plant')  # only the controller is missing
-    graph.start_node('plant', params_files=[pfile])
+    _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     plant = res.processes['plant']
     assert plant.returncode == 1 and not plant.stopped
@@ -153,10 +171,24 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
 # --------------------------------------------------------------------------------------------
 
 def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, tmp_path):
-    # 30000 samples (about 10 s): room for the injector's own discovery on a loaded machine
-    sc = StepScenario(nn='paper-sim', duration_s=3.0)
+    # No long run for the injector's discovery: the plant comes first (it repeats its hello
+    # until its peers answer), the injector matches it, then the peers start; the plant is
+    # held (SIGSTOP, its inputs wait) from step 0 until the injector has found the peers too.
+    sc = StepScenario(nn='paper-sim', duration_s=0.5)  # 5000 samples
+    pfile = write_params(graph.log_dir / 'params.yaml', scenario_parameters(
+        sc, trace_path=tmp_path / 't.npz', run_id='test-run', timeout_s=60.0,
+        startup_timeout_s=120.0))
+    graph.start_node('plant', params_files=[pfile])
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
-    _start(graph, sc, tmp_path / 't.npz')
+    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
+    _wait_for_log(graph, 'injector', 'inject: matched the plant')
+    _open(peers)
+    _wait_for_log(graph, 'plant', 'step 0')
+    os.killpg(graph.pid('plant'), signal.SIGSTOP)
+    try:
+        _wait_for_log(graph, 'injector', 'inject: ready')
+    finally:
+        os.killpg(graph.pid('plant'), signal.SIGCONT)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     injected = json.loads(res.processes['injector'].stdout.strip().splitlines()[-1])
@@ -173,10 +205,16 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
 
 
 def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_path):
-    sc = StepScenario(nn='paper-sim', duration_s=1.0)
+    # The rogue matches the plant before the peers even start (the plant repeats its hello
+    # until they answer): it answers from the first sample on, and a short run suffices.
+    sc = StepScenario(nn='paper-sim', duration_s=0.3)  # 3000 samples
+    pfile = write_params(graph.log_dir / 'params.yaml', scenario_parameters(
+        sc, trace_path=tmp_path / 't.npz', run_id='test-run', startup_timeout_s=120.0))
+    graph.start_node('plant', params_files=[pfile])
     graph.start('rogue', peer_command('rogue', '--value', '5.0'))
-    _wait_for_log(graph, 'rogue', '', timeout=5)
-    _start(graph, sc, tmp_path / 't.npz')
+    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
+    _wait_for_log(graph, 'rogue', 'rogue: matched the plant')
+    _open(peers)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
@@ -197,13 +235,26 @@ def _second_graph_params(graph, sc: StepScenario, trace: Path) -> Path:
 
 
 def test_a_second_graph_joining_mid_run_leaves_the_first_intact(graph, tmp_path):
-    sc = StepScenario(nn='paper-sim', duration_s=3.0)
-    _start(graph, sc, tmp_path / 't.npz', run_id='first-run')
-    _wait_for_log(graph, 'plant', 'step 0')
+    # No long first run to outlast the second graph's start: the second plant imports its
+    # modules in advance; the first loop is held (its controller stopped, the plant waits for
+    # u_linear) from the moment the second plant starts until it has gone.
+    sc = StepScenario(nn='paper-sim', duration_s=0.5)  # 5000 samples: checks at 1000, 2000..
+    _start(graph, sc, tmp_path / 't.npz', run_id='first-run', timeout_s=60.0)
     pfile = _second_graph_params(graph, StepScenario(nn='paper-sim', duration_s=0.2),
                                  tmp_path / 't2.npz')
-    for name in ('plant', 'controller', 'nn'):
-        graph.start(f'{name}2', node_command(*NODES[name], params_files=[pfile]))
+    gate = graph.log_dir / 'plant2.go'
+    plant2 = graph.start('plant2', gated_command(
+        node_command(*NODES['plant'], params_files=[pfile]), gate))
+    wait_for_file(gate.with_suffix('.imported'), plant2)
+    _wait_for_log(graph, 'plant', 'step 0')
+    os.killpg(graph.pid('controller'), signal.SIGSTOP)
+    try:
+        gate.touch()
+        for name in ('controller', 'nn'):
+            graph.start(f'{name}2', node_command(*NODES[name], params_files=[pfile]))
+        plant2.wait(timeout=120)
+    finally:
+        os.killpg(graph.pid('controller'), signal.SIGCONT)
     res = graph.wait(timeout_s=300, until=['plant', 'plant2'])
     assert res.processes['plant'].returncode == 0, res.describe()
     tr, summary = load_trace(tmp_path / 't.npz')
@@ -272,8 +323,9 @@ def test_recorder_is_a_required_peer_of_the_handshake(graph, tmp_path):
                                  startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('controller', params_files=[pfile])
+    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the controller's
     _wait_for_log(graph, 'controller', 'waiting for the plant')
-    graph.start_node('plant', params_files=[pfile])
+    _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     assert res.processes['plant'].returncode == 1
     assert ('plant: error: timeout: no message on /hdd/recorder_ack answering the start '
