@@ -20,7 +20,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy import signal
 
 from hdd_common.stamps import check_ts_s
 from hdd_common.statespace import StateSpace, series
@@ -203,7 +202,7 @@ class PidController:
         b, c : ndarray, shape (2,)
         d : float
         """
-        from scipy import signal
+        from scipy import signal  # lazily: a node that never needs it starts 2 s sooner
 
         num, den = self.transfer_function()
         a, b, c, d = signal.tf2ss(num, den)
@@ -374,6 +373,8 @@ class SosController:
             # zpk2sos pads missing zeros at the origin, i.e. realises z^n_delay C(z); the
             # factor z^-n_delay is restored below by pure delay sections.
             z_pad = np.concatenate([z, np.zeros(n_delay)])
+            from scipy import signal  # lazily, as above
+
             sos = signal.zpk2sos(z_pad, p, k.real, pairing=pairing)
             delays = []
             while n_delay > 0:
