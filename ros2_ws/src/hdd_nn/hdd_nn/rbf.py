@@ -24,7 +24,10 @@ import numpy as np
 
 __all__ = [
     'CONFIG_NAMES',
+    'DEFAULT_READING',
+    'INPUT_UNITS',
     'LAWS',
+    'READINGS',
     'PAPER_SIM_GAMMA',
     'PAPER_SIM_TS_S',
     'TABLE1_NODES',
@@ -33,6 +36,7 @@ __all__ = [
     'TABLE1_WIDTH_DY_UM',
     'TABLE1_WIDTH_Y_UM',
     'TABLE2_NODE_SETS',
+    'WIDTH_READINGS',
     'NonFiniteError',
     'RbfCompensator',
     'RbfConfig',
@@ -92,6 +96,14 @@ class RbfConfig:
     ts_s : float or None
         Sample period the per-sample gamma and sigma were chosen for, s (informative; None if
         not tied to one). Callers should check it against their loop.
+    width_reading : str
+        Which reading of Table 1's printed widths produced ``widths_*_um``: one of
+        :data:`WIDTH_READINGS`, or ``''`` (not a Table 1 reading, e.g. Section 5). A label for
+        logs and bags; the numbers above are what the compensator uses.
+    input_unit : str
+        Unit the paper's unitless numbers (widths, Gamma) are read in, :data:`INPUT_UNITS`:
+        ``'um'`` or ``'ldv-volt'`` (the LDV signal at 2 um/V; the um fields above are already
+        converted). A label; the loop reads the controller's input unit from it.
     """
 
     centers_y_um: tuple[float, ...]
@@ -103,6 +115,8 @@ class RbfConfig:
     law: str = 'descent'
     name: str = ''
     ts_s: float | None = None
+    width_reading: str = ''
+    input_unit: str = 'um'
 
     def __post_init__(self) -> None:
         per_node = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
@@ -132,6 +146,12 @@ class RbfConfig:
                     or not math.isfinite(ts) or ts <= 0.0):
                 raise ValueError(f'ts_s must be positive and finite or None, got {ts!r}')
             object.__setattr__(self, 'ts_s', float(ts))
+        if self.width_reading != '' and self.width_reading not in WIDTH_READINGS:
+            raise ValueError(f'width_reading must be empty or one of '
+                             f'{", ".join(WIDTH_READINGS)}, got {self.width_reading!r}')
+        if self.input_unit not in INPUT_UNITS:
+            raise ValueError(f'input_unit must be one of {", ".join(INPUT_UNITS)}, '
+                             f'got {self.input_unit!r}')
 
     @property
     def n_nodes(self) -> int:
@@ -324,13 +344,45 @@ PAPER_SIM_GAMMA: tuple[float, float, float] = (
 TABLE1_TS_S = 1.0 / 33000.0
 """Sample period of the Section 6 experiment, s."""
 
-# Table 1 prints sigma_y = 20/sqrt(17), sigma_dy = 20/sqrt(5.17) without a unit. Section 5's
-# widths are exactly sqrt(10)/20 and sqrt(2)/20 um (0.158, 0.0707); the Table 1 numbers are the
-# reciprocals of the same form, so they are read as 1/sigma in 1/um. See docs/nn.md.
-TABLE1_WIDTH_Y_UM = math.sqrt(17.0) / 20.0
-"""Width sig_y of every Table 1 node, um (about 0.206; reading explained in docs/nn.md)."""
-TABLE1_WIDTH_DY_UM = math.sqrt(5.17) / 20.0
-"""Width sig_dy of every Table 1 node, um (about 0.114; reading explained in docs/nn.md)."""
+# Table 1 prints sigma_y = 20/sqrt(17), sigma_dy = 20/sqrt(5.17) without a unit. The readings
+# (docs/nn.md gives the argument for and against each):
+WIDTH_READINGS: dict[str, tuple[float, float]] = {
+    'literal': (20.0 / math.sqrt(17.0), 20.0 / math.sqrt(5.17)),
+    'reciprocal': (math.sqrt(17.0) / 20.0, math.sqrt(5.17) / 20.0),
+    'product': (20.0 / math.sqrt(17.0), 20.0 / math.sqrt(5.0 * 17.0)),
+}
+"""Table 1 width readings: name -> (sig_y, sig_dy) in the input unit. 'literal': the printed
+numbers (4.85, 8.80); 'reciprocal': 1/sigma (0.206, 0.114, this module's reading before issue
+10); 'product': '5.17' read as 5 x 17 (4.85, 2.17; Section 5's ratio sig_dy/sig_y = 1/sqrt(5))."""
+
+INPUT_UNITS: dict[str, float] = {'um': 1.0, 'ldv-volt': 2.0}
+"""Units of the loop's position signal, name -> um per unit ('ldv-volt': the LDV's 2 um/V of
+Figs. 8-10). Widths and Gamma of Table 1 are read in it; Table 1's centres are printed in um."""
+
+READINGS: dict[str, tuple[str, str]] = {
+    'literal': ('literal', 'um'),
+    'reciprocal': ('reciprocal', 'um'),
+    'product': ('product', 'um'),
+    'ldv': ('literal', 'ldv-volt'),
+    'ldv-reciprocal': ('reciprocal', 'ldv-volt'),
+}
+"""Named readings of Section 6: name -> (width reading, input unit)."""
+
+DEFAULT_READING = 'literal'
+"""The default reading of the Section 6 study. Rule: the literal text unless it demonstrably
+fails (diverges, or contradicts another printed fact), never by closeness to the paper's
+results. The printed widths in um neither diverge nor contradict a printed number
+(docs/nn.md), so the literal text stands; the controller input is taken in um because Table 1
+prints its centres in um."""
+
+# named_config keeps the reading it has always used (the reciprocal one), bit for bit: the graph,
+# the Table 2 parameter files and recorded bags rely on it. Other readings: table1_config.
+TABLE1_WIDTH_Y_UM = WIDTH_READINGS['reciprocal'][0]
+"""Width sig_y of every Table 1 node in :func:`named_config`, um (0.206, reading
+'reciprocal')."""
+TABLE1_WIDTH_DY_UM = WIDTH_READINGS['reciprocal'][1]
+"""Width sig_dy of every Table 1 node in :func:`named_config`, um (0.114, reading
+'reciprocal')."""
 
 TABLE1_SIGMA = 4.0 * TABLE1_TS_S
 """Forgetting factor of Section 6 (4 Ts, per sample)."""
@@ -361,7 +413,7 @@ CONFIG_NAMES: tuple[str, ...] = ('paper-sim', *TABLE2_NODE_SETS)
 
 
 def table1_config(nodes: Sequence[int], *, law: str = 'descent',
-                  name: str | None = None) -> RbfConfig:
+                  name: str | None = None, reading: str | None = None) -> RbfConfig:
     """A Section 6 configuration from a subset of the Table 1 nodes.
 
     Parameters
@@ -372,29 +424,45 @@ def table1_config(nodes: Sequence[int], *, law: str = 'descent',
         Weight-law direction, see :data:`LAWS`.
     name : str, optional
         Configuration label (default ``'table1-nodes'`` plus the node numbers).
+    reading : str, optional
+        One of :data:`READINGS`, recorded in ``width_reading`` and ``input_unit``. None (the
+        default) gives the numbers of ``'reciprocal'`` with empty labels: the configurations
+        :func:`named_config` has always returned, equal field for field (the study's default
+        reading is :data:`DEFAULT_READING`).
 
     Returns
     -------
     RbfConfig
-        Gamma_ii = (Table 1 multiplier) * Ts, sigma = 4 Ts, Ts = 1/33000 s, widths
-        :data:`TABLE1_WIDTH_Y_UM`, :data:`TABLE1_WIDTH_DY_UM`.
+        Centres as printed (um), widths of the reading times the unit's um per unit,
+        Gamma_ii = (Table 1 multiplier) * Ts / (um per unit), sigma = 4 Ts, Ts = 1/33000 s.
     """
     nodes = tuple(nodes)
     unknown = [n for n in nodes if n not in TABLE1_NODES]
     if unknown or len(set(nodes)) != len(nodes) or not nodes:
         raise ValueError(f'nodes must be distinct Table 1 node numbers 1..9, got {nodes!r}')
+    if reading is not None and reading not in READINGS:
+        raise ValueError(f'reading must be one of {", ".join(READINGS)}, got {reading!r}')
+    width_reading, unit = READINGS[reading if reading is not None else 'reciprocal']
+    scale = INPUT_UNITS[unit]
+    sy, sdy = WIDTH_READINGS[width_reading]
     rows = [TABLE1_NODES[n] for n in nodes]
     n = len(rows)
+    if scale == 1.0:  # exactly the historical arithmetic
+        wy, wdy, gam = sy, sdy, tuple(r[2] * TABLE1_TS_S for r in rows)
+    else:
+        wy, wdy, gam = sy * scale, sdy * scale, tuple(r[2] * TABLE1_TS_S / scale for r in rows)
     return RbfConfig(
         centers_y_um=tuple(r[0] for r in rows),
         centers_dy_um=tuple(r[1] for r in rows),
-        widths_y_um=(TABLE1_WIDTH_Y_UM,) * n,
-        widths_dy_um=(TABLE1_WIDTH_DY_UM,) * n,
-        gamma=tuple(r[2] * TABLE1_TS_S for r in rows),
+        widths_y_um=(wy,) * n,
+        widths_dy_um=(wdy,) * n,
+        gamma=gam,
         sigma=TABLE1_SIGMA,
         law=law,
         name=name if name is not None else 'table1-nodes' + ''.join(map(str, nodes)),
         ts_s=TABLE1_TS_S,
+        width_reading=width_reading if reading is not None else '',
+        input_unit=unit,
     )
 
 

@@ -21,7 +21,7 @@ product per sample. Model, state machine and accuracy evidence: docs/plant.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -49,14 +49,10 @@ STATIC_UM_S2 = 1.65e4
 DEFAULT_SUBSTEPS = 1
 
 _K = GAIN_UM_S2_PER_V
-_KB = -GAIN_UM_S2_PER_V * BIAS_AMPLITUDE_V
-_CB = BIAS_SLOPE_PER_UM
 _CYU = FRICTION_YU_UM_S2_PER_UM_V
 _CVV = FRICTION_VV_PER_UM
 _FC = FRICTION_COULOMB_UM_S2
 _CD = FRICTION_VISCOUS_PER_S
-_SYU = STATIC_YU_UM_S2_PER_UM_V
-_S0 = STATIC_UM_S2
 # Events in one sub-step beyond this mean a degenerate state; the cap only prevents a hang.
 _MAX_EVENTS_PER_SUBSTEP = 8
 _dot = np.dot
@@ -91,7 +87,7 @@ def sliding_friction_v(pivot_um: float, velocity_um_s: float, u_v: float) -> flo
 
 def static_threshold_um_s2(u0_v: float, y0_um: float) -> float:
     """Break-away threshold T_s = 1.293e6 |u0 y0_bar| + 1.65e4 of (11), in um/s^2."""
-    return _SYU * abs(u0_v * y0_um) + _S0
+    return _PENG.static_threshold(u0_v, y0_um)
 
 
 def disturbance_force_v(
@@ -119,8 +115,185 @@ def disturbance_force_v(
     return f
 
 
-def _make_rk4(bias: bool, friction: bool):
-    """One classical RK4 step of the pivot for the given disturbance terms.
+def _finite(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f'{name} must be a real number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return value
+
+
+@dataclass(frozen=True)
+class PivotLaw:
+    """Coefficients of Peng's pivot law (10)-(11), written as accelerations, and its stick checks.
+
+    The one statement of the law for both plants (:class:`VcmPlant` with its event-located RK4,
+    :class:`hdd_plant.spinstand.SpinStandPlant` with its parabolic sub-steps), whatever their
+    integrators.
+
+    ``ydd_bar = ku + kb atan(cb y) - (|cyu y + cvv v^2| + fc) sign(v) - cd v`` while sliding,
+    with ``ku = K u + w`` and ``cyu = cyu_per_v u``; sticking while ``|T_e| <= T_s``,
+    ``T_e = ku + kb atan(cb y)``, ``T_s = syu |u0 y0| + s0``.
+
+    Parameters
+    ----------
+    bias, friction : bool
+        Which terms are modelled.
+    kb_um_s2 : float
+        Bias amplitude, um/s^2 (negative: restoring).
+    cb_per_um : float
+        Bias slope, 1/um.
+    cyu_um_s2_per_um_v, syu_um_s2_per_um_v : float
+        Input-position coupling of sliding friction and of T_s, um/s^2 per um per V.
+    cvv_per_um, fc_um_s2, cd_per_s, s0_um_s2 : float
+        v^2 term (1/um), Coulomb level (um/s^2), viscous coefficient (1/s), static offset
+        (um/s^2).
+    """
+
+    bias: bool
+    friction: bool
+    kb_um_s2: float
+    cb_per_um: float
+    cyu_um_s2_per_um_v: float
+    syu_um_s2_per_um_v: float
+    cvv_per_um: float = FRICTION_VV_PER_UM
+    fc_um_s2: float = FRICTION_COULOMB_UM_S2
+    cd_per_s: float = FRICTION_VISCOUS_PER_S
+    s0_um_s2: float = STATIC_UM_S2
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ('bias', 'friction'):
+                object.__setattr__(self, f.name, bool(v))
+            else:
+                object.__setattr__(self, f.name, _finite(f.name, v))
+
+    def static_threshold(self, u0: float, y0: float) -> float:
+        """T_s = syu |u0 y0| + s0, um/s^2."""
+        return self.syu_um_s2_per_um_v * abs(u0 * y0) + self.s0_um_s2
+
+    def t_e(self, y: float, ku: float) -> float:
+        """Driving acceleration T_e (input, windage and bias), um/s^2."""
+        return ku + self.kb_um_s2 * math.atan(self.cb_per_um * y) if self.bias else ku
+
+    def break_away(self, y: float, u: float, cyu: float, ku: float,
+                   t_s: float) -> tuple[bool, float, float]:
+        """Stick check of a stuck pivot when the input changes (y_bar frozen).
+
+        The break-away branch of (10) acts at one instant and fixes the direction; the motion
+        itself follows the sliding branch from yd_bar = 0+. If sliding friction at 0+ exceeds
+        |T_e| (possible when |u| >> |u0|), the pivot re-sticks at once with u0 = u, y0 = y_bar.
+
+        Parameters
+        ----------
+        y : float
+            Pivot position y_bar, um.
+        u : float
+            The new input, V.
+        cyu : float
+            ``cyu_um_s2_per_um_v * u`` (the caller's, so the arithmetic is shared), um/s^2/um.
+        ku : float
+            Input acceleration K u (+ windage), um/s^2.
+        t_s : float
+            Threshold in force, um/s^2.
+
+        Returns
+        -------
+        stuck : bool
+        s : float
+            Direction +-1 of the motion if it breaks away (else 0.0).
+        t_s : float
+            Threshold in force afterwards, um/s^2.
+        """
+        te = self.t_e(y, ku)
+        if abs(te) <= t_s:
+            return True, 0.0, t_s
+        if abs(te) - (abs(cyu * y) + self.fc_um_s2) > 0.0:
+            return False, (1.0 if te > 0.0 else -1.0), t_s
+        return True, 0.0, self.static_threshold(u, y)
+
+    def zero_velocity(self, y: float, u: float, ku: float) -> tuple[bool, float, float]:
+        """Stick check at an instant of zero pivot velocity.
+
+        T_s is taken from u0 = u and y0 = y_bar at this instant (kept while stuck). If the
+        pivot moves on, T_s > sliding friction at 0+ guarantees it accelerates along T_e.
+
+        Returns
+        -------
+        stuck : bool
+        s : float
+            Direction +-1 of T_e if it moves on (else 0.0).
+        t_s : float
+            The new threshold T_s, um/s^2.
+        """
+        te = self.t_e(y, ku)
+        t_s = self.static_threshold(u, y)
+        if abs(te) <= t_s:
+            return True, 0.0, t_s
+        return False, (1.0 if te > 0.0 else -1.0), t_s
+
+    def acceleration(self, y: float, v: float, ku: float, cyu: float, s: float) -> float:
+        """Sliding acceleration in direction s (s = +-1), um/s^2."""
+        kb, cb = self.kb_um_s2, self.cb_per_um
+        if self.bias and self.friction:
+            return (ku + kb * math.atan(cb * y)
+                    - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s
+                    - self.cd_per_s * v)
+        if self.friction:
+            return ku - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s \
+                - self.cd_per_s * v
+        if self.bias:
+            return ku + kb * math.atan(cb * y)
+        return ku
+
+
+PIVOT_SCALINGS = ('torque', 'volt')
+"""How Peng's bias and friction are carried over to an actuator of another gain K."""
+
+
+def peng_law(disturbance: str = 'full', gain_um_s2_per_v: float = GAIN_UM_S2_PER_V,
+             scaling: str = 'torque') -> PivotLaw:
+    """Peng's pivot law (10)-(11) carried over to an actuator of gain K.
+
+    Parameters
+    ----------
+    disturbance : str
+        One of :data:`hdd_common.scenario.DISTURBANCES` ('none', 'bias', 'friction', 'full').
+    gain_um_s2_per_v : float
+        K of the actuator, um/s^2 per V. At Peng's 2.35e8 both scalings give the coefficients
+        of :mod:`hdd_plant.model`.
+    scaling : str
+        'torque' (default): every bias and friction acceleration is Peng's (the same torque per
+        unit arm inertia); the input-coupled terms act on the Peng-equivalent input
+        u_p = u K / 2.35e8 (the same VCM torque), so their coefficients scale with K / 2.35e8.
+        'volt': f_V in volts is Peng's (bias and friction the same fraction of the drive
+        signal), i.e. every acceleration scales with K / 2.35e8.
+
+    Returns
+    -------
+    PivotLaw
+    """
+    if disturbance not in DISTURBANCES:
+        raise ValueError(f'disturbance must be one of {", ".join(DISTURBANCES)}, '
+                         f'got {disturbance!r}')
+    if scaling not in PIVOT_SCALINGS:
+        raise ValueError(f'scaling must be one of {", ".join(PIVOT_SCALINGS)}, '
+                         f'got {scaling!r}')
+    ratio = float(gain_um_s2_per_v) / GAIN_UM_S2_PER_V
+    acc = 1.0 if scaling == 'torque' else ratio
+    return PivotLaw(
+        bias=disturbance in ('bias', 'full'), friction=disturbance in ('friction', 'full'),
+        kb_um_s2=-GAIN_UM_S2_PER_V * BIAS_AMPLITUDE_V * acc, cb_per_um=BIAS_SLOPE_PER_UM,
+        cyu_um_s2_per_um_v=FRICTION_YU_UM_S2_PER_UM_V * ratio,
+        syu_um_s2_per_um_v=STATIC_YU_UM_S2_PER_UM_V * ratio,
+        cvv_per_um=FRICTION_VV_PER_UM * acc, fc_um_s2=FRICTION_COULOMB_UM_S2 * acc,
+        cd_per_s=FRICTION_VISCOUS_PER_S * acc, s0_um_s2=STATIC_UM_S2 * acc)
+
+
+def _make_rk4(law: PivotLaw):
+    """One classical RK4 step of the pivot under ``law`` (its coefficients and switches).
 
     The returned ``rk4(y, v, h, ku, cyu, s, q)`` advances (y_bar um, yd_bar um/s) by h seconds
     with ku = K u and cyu = 1.175e6 u held. Both switches of the sliding law are frozen for the
@@ -130,7 +303,9 @@ def _make_rk4(bias: bool, friction: bool):
     acceleration is written out in each stage: this is the hot loop, and a nested call per
     stage costs about 40 % more.
     """
-    kb, cb, cvv, fc, cd, atan = _KB, _CB, _CVV, _FC, _CD, math.atan
+    bias, friction = law.bias, law.friction
+    kb, cb, cvv, fc, cd, atan = (law.kb_um_s2, law.cb_per_um, law.cvv_per_um, law.fc_um_s2,
+                                 law.cd_per_s, math.atan)
 
     if not (bias or friction):
         def rk4_exact(y, v, h, ku, cyu, s, q):
@@ -183,6 +358,10 @@ def _make_rk4(bias: bool, friction: bool):
     return rk4
 
 
+_PENG = peng_law()
+"""Peng's law (10)-(11) as printed ('full', gain 2.35e8): the one copy the helpers above use."""
+
+
 @dataclass(frozen=True)
 class PlantParams:
     """Parameters of :class:`VcmPlant`.
@@ -231,7 +410,7 @@ class VcmPlant:
     """
 
     __slots__ = (
-        'params', '_rk4', '_bias', '_friction', '_n', '_h', '_ts', '_flex', '_nx', '_mat',
+        'params', '_law', '_rk4', '_bias', '_friction', '_n', '_h', '_ts', '_flex', '_nx', '_mat',
         '_z', '_z_next', '_out', '_out_next', '_ys', '_vs', '_y', '_v', '_s', '_stuck', '_t_s',
         '_y_meas', '_f_true', '_k', '_zeros',
     )
@@ -239,9 +418,10 @@ class VcmPlant:
     def __init__(self, params: PlantParams | None = None) -> None:
         self.params = params if params is not None else PlantParams()
         dist = self.params.disturbance
-        self._bias = dist in ('bias', 'full')
-        self._friction = dist in ('friction', 'full')
-        self._rk4 = _make_rk4(self._bias, self._friction)
+        self._law = peng_law(dist)
+        self._bias = self._law.bias
+        self._friction = self._law.friction
+        self._rk4 = _make_rk4(self._law)
         self._n = int(self.params.substeps)
         self._ts = float(self.params.ts_s)
         self._h = self._ts / self._n
@@ -263,7 +443,7 @@ class VcmPlant:
         self._v = 0.0
         self._s = 1.0
         self._stuck = self._friction
-        self._t_s = static_threshold_um_s2(0.0, 0.0)
+        self._t_s = self._law.static_threshold(0.0, 0.0)
         self._z[:] = 0.0
         self._z_next[:] = 0.0
         self._y_meas = 0.0
@@ -337,7 +517,9 @@ class VcmPlant:
         v = v_start = self._v
         ys, vs, n, h, rk4 = self._ys, self._vs, self._n, self._h, self._rk4
         ku = _K * u
-        cyu = _CYU * u
+        law = self._law
+        cyu = law.cyu_um_s2_per_um_v * u
+        cvv = law.cvv_per_um
         ys[0] = y
         vs[0] = v
         if self._friction:
@@ -353,14 +535,14 @@ class VcmPlant:
             else:
                 s = self._s
                 # u has changed, so the sign q of the |.| argument is re-taken at t_k.
-                arg = cyu * y + _CVV * v * v
+                arg = cyu * y + cvv * v * v
                 q = self._kink_sign_at_rest(y, ku, cyu, s) if v == 0.0 else (
                     1.0 if arg >= 0.0 else -1.0)
                 stuck = False
                 for i in range(1, n + 1):
                     if not stuck:
                         y1, v1 = rk4(y, v, h, ku, cyu, s, q)
-                        if v1 * s > 0.0 and (cyu * y1 + _CVV * v1 * v1) * q > 0.0:
+                        if v1 * s > 0.0 and (cyu * y1 + cvv * v1 * v1) * q > 0.0:
                             y, v = y1, v1
                         else:
                             y, v, s, q, stuck = self._resolve(
@@ -390,35 +572,22 @@ class VcmPlant:
 
     def _t_e(self, y: float, ku: float) -> float:
         """Driving acceleration T_e of (10) in um/s^2 (atan term only when bias is modelled)."""
-        return ku + _KB * math.atan(_CB * y) if self._bias else ku
+        return self._law.t_e(y, ku)
 
     def _break_away(self, y: float, u: float, ku: float, cyu: float) -> None:
         """Stick check at a sample boundary (u has just changed; y_bar is frozen)."""
-        te = self._t_e(y, ku)
-        if abs(te) <= self._t_s:
-            return
-        s = 1.0 if te > 0.0 else -1.0
-        # The break-away branch of (10) acts at one instant and fixes the direction; the motion
-        # itself follows the sliding branch from yd_bar = 0+. If sliding friction at 0+ exceeds
-        # |T_e| (possible when |u| >> |u0|), the pivot re-sticks at once with u0 = u, y0 = y_bar.
-        if abs(te) - (abs(cyu * y) + _FC) > 0.0:
+        stuck, s, self._t_s = self._law.break_away(y, u, cyu, ku, self._t_s)
+        if not stuck:
             self._stuck = False
             self._s = s
-        else:
-            self._t_s = static_threshold_um_s2(u, y)
 
     def _zero_velocity(self, y: float, u: float, ku: float) -> tuple[bool, float]:
-        """Stick check at an instant of zero velocity: (stuck, direction).
-
-        T_s is taken from u0 = u and y0 = y_bar at this instant and kept while stuck. If the
-        pivot moves on, T_s > sliding friction at 0+ guarantees it accelerates along T_e.
-        """
-        te = self._t_e(y, ku)
-        t_s = static_threshold_um_s2(u, y)
-        if abs(te) <= t_s:
+        """Stick check at an instant of zero velocity: (stuck, direction)."""
+        stuck, s, t_s = self._law.zero_velocity(y, u, ku)
+        if stuck:
             self._t_s = t_s
             return True, self._s
-        return False, (1.0 if te > 0.0 else -1.0)
+        return False, s
 
     def _kink_sign_at_rest(self, y: float, ku: float, cyu: float, s: float) -> float:
         """Sign q of 1.175e6 y_bar u + 0.01 yd_bar^2 just after motion starts from rest.
@@ -430,8 +599,9 @@ class VcmPlant:
         arg = cyu * y
         if arg != 0.0:
             return 1.0 if arg > 0.0 else -1.0
-        a0 = self._t_e(y, ku) - _FC * s
-        return -1.0 if a0 * (0.5 * cyu + _CVV * a0) < 0.0 else 1.0
+        law = self._law
+        a0 = law.t_e(y, ku) - law.fc_um_s2 * s
+        return -1.0 if a0 * (0.5 * cyu + law.cvv_per_um * a0) < 0.0 else 1.0
 
     def _resolve(self, y, v, rem, u, ku, cyu, s, q, y1, v1):
         """Finish a sub-step of length ``rem`` from (y, v) whose RK4 step crossed a switch.
@@ -448,8 +618,9 @@ class VcmPlant:
             (y_bar um, yd_bar um/s, s, q, stuck) at the end of the sub-step.
         """
         rk4 = self._rk4
+        cvv = self._law.cvv_per_um
         for _ in range(_MAX_EVENTS_PER_SUBSTEP):
-            if v1 * s > 0.0 and (cyu * y1 + _CVV * v1 * v1) * q > 0.0:
+            if v1 * s > 0.0 and (cyu * y1 + cvv * v1 * v1) * q > 0.0:
                 return y1, v1, s, q, False
             if v1 * s <= 0.0:
                 tau, yz, _ = self._locate(y, v, rem, ku, cyu, s, q, y1, v1, False)
@@ -479,7 +650,7 @@ class VcmPlant:
             y1, v1 = rk4(y, v, rem, ku, cyu, s, q)
         # Not reached for this friction law (T_s exceeds sliding friction at 0+, kinks are
         # isolated); a state that keeps switching in place is treated as stuck.
-        self._t_s = static_threshold_um_s2(u, y)
+        self._t_s = self._law.static_threshold(u, y)
         return y, 0.0, s, q, True
 
     def _locate(self, y, v, rem, ku, cyu, s, q, y1, v1, kink):
@@ -497,9 +668,10 @@ class VcmPlant:
             already below 1e-10 of its starting value.
         """
         rk4 = self._rk4
+        cvv = self._law.cvv_per_um
         if kink:
             def g(yy, vv):
-                return q * (cyu * yy + _CVV * vv * vv)
+                return q * (cyu * yy + cvv * vv * vv)
         else:
             def g(yy, vv):
                 return s * vv

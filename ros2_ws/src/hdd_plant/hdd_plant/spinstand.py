@@ -47,15 +47,9 @@ from hdd_plant.flex import (
     flex_matrix,
 )
 from hdd_plant.model import (
-    BIAS_AMPLITUDE_V,
-    BIAS_SLOPE_PER_UM,
-    FRICTION_COULOMB_UM_S2,
-    FRICTION_VISCOUS_PER_S,
-    FRICTION_VV_PER_UM,
-    FRICTION_YU_UM_S2_PER_UM_V,
-    GAIN_UM_S2_PER_V,
-    STATIC_UM_S2,
-    STATIC_YU_UM_S2_PER_UM_V,
+    PIVOT_SCALINGS,
+    PivotLaw,
+    peng_law,
 )
 
 __all__ = [
@@ -129,9 +123,6 @@ NOISE_PSD_UM2_PER_HZ = 2.0 * (1.5e-2 * TRACK_PITCH_UM) ** 2 * BENCHMARK_TS_S
 
 DEMAND_KINDS = ('none', 'sine', 'step')
 
-_KP = GAIN_UM_S2_PER_V
-
-
 def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f'{name} must be a real number, got {value!r}')
@@ -148,114 +139,6 @@ def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> 
 # --------------------------------------------------------------------------------------------
 # Pivot with Peng's bias and stick-slip friction, scaled to this actuator
 # --------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class PivotLaw:
-    """Coefficients of Peng's pivot law (10)-(11), written as accelerations.
-
-    ``ydd_bar = ku + kb atan(cb y) - (|cyu y + cvv v^2| + fc) sign(v) - cd v`` while sliding,
-    with ``ku = K u + w`` and ``cyu = cyu_per_v u``; sticking while ``|T_e| <= T_s``,
-    ``T_e = ku + kb atan(cb y)``, ``T_s = syu |u0 y0| + s0``.
-
-    Parameters
-    ----------
-    bias, friction : bool
-        Which terms are modelled.
-    kb_um_s2 : float
-        Bias amplitude, um/s^2 (negative: restoring).
-    cb_per_um : float
-        Bias slope, 1/um.
-    cyu_um_s2_per_um_v, syu_um_s2_per_um_v : float
-        Input-position coupling of sliding friction and of T_s, um/s^2 per um per V.
-    cvv_per_um, fc_um_s2, cd_per_s, s0_um_s2 : float
-        v^2 term (1/um), Coulomb level (um/s^2), viscous coefficient (1/s), static offset
-        (um/s^2).
-    """
-
-    bias: bool
-    friction: bool
-    kb_um_s2: float
-    cb_per_um: float
-    cyu_um_s2_per_um_v: float
-    syu_um_s2_per_um_v: float
-    cvv_per_um: float = FRICTION_VV_PER_UM
-    fc_um_s2: float = FRICTION_COULOMB_UM_S2
-    cd_per_s: float = FRICTION_VISCOUS_PER_S
-    s0_um_s2: float = STATIC_UM_S2
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ('bias', 'friction'):
-                object.__setattr__(self, f.name, bool(v))
-            else:
-                object.__setattr__(self, f.name, _real(f.name, v))
-
-    def static_threshold(self, u0: float, y0: float) -> float:
-        """T_s = syu |u0 y0| + s0, um/s^2."""
-        return self.syu_um_s2_per_um_v * abs(u0 * y0) + self.s0_um_s2
-
-    def t_e(self, y: float, ku: float) -> float:
-        """Driving acceleration T_e (input, windage and bias), um/s^2."""
-        return ku + self.kb_um_s2 * math.atan(self.cb_per_um * y) if self.bias else ku
-
-    def acceleration(self, y: float, v: float, ku: float, cyu: float, s: float) -> float:
-        """Sliding acceleration in direction s (s = +-1), um/s^2."""
-        kb, cb = self.kb_um_s2, self.cb_per_um
-        if self.bias and self.friction:
-            return (ku + kb * math.atan(cb * y)
-                    - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s
-                    - self.cd_per_s * v)
-        if self.friction:
-            return ku - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s \
-                - self.cd_per_s * v
-        if self.bias:
-            return ku + kb * math.atan(cb * y)
-        return ku
-
-
-PIVOT_SCALINGS = ('torque', 'volt')
-"""How Peng's bias and friction are carried over to an actuator of another gain K."""
-
-
-def peng_law(disturbance: str = 'full', gain_um_s2_per_v: float = GAIN_UM_S2_PER_V,
-             scaling: str = 'torque') -> PivotLaw:
-    """Peng's pivot law (10)-(11) carried over to an actuator of gain K.
-
-    Parameters
-    ----------
-    disturbance : str
-        One of :data:`hdd_common.scenario.DISTURBANCES` ('none', 'bias', 'friction', 'full').
-    gain_um_s2_per_v : float
-        K of the actuator, um/s^2 per V. At Peng's 2.35e8 both scalings give the coefficients
-        of :mod:`hdd_plant.model`.
-    scaling : str
-        'torque' (default): every bias and friction acceleration is Peng's (the same torque per
-        unit arm inertia); the input-coupled terms act on the Peng-equivalent input
-        u_p = u K / 2.35e8 (the same VCM torque), so their coefficients scale with K / 2.35e8.
-        'volt': f_V in volts is Peng's (bias and friction the same fraction of the drive
-        signal), i.e. every acceleration scales with K / 2.35e8.
-
-    Returns
-    -------
-    PivotLaw
-    """
-    if disturbance not in DISTURBANCES:
-        raise ValueError(f'disturbance must be one of {", ".join(DISTURBANCES)}, '
-                         f'got {disturbance!r}')
-    if scaling not in PIVOT_SCALINGS:
-        raise ValueError(f'scaling must be one of {", ".join(PIVOT_SCALINGS)}, '
-                         f'got {scaling!r}')
-    ratio = float(gain_um_s2_per_v) / _KP
-    acc = 1.0 if scaling == 'torque' else ratio
-    return PivotLaw(
-        bias=disturbance in ('bias', 'full'), friction=disturbance in ('friction', 'full'),
-        kb_um_s2=-GAIN_UM_S2_PER_V * BIAS_AMPLITUDE_V * acc, cb_per_um=BIAS_SLOPE_PER_UM,
-        cyu_um_s2_per_um_v=FRICTION_YU_UM_S2_PER_UM_V * ratio,
-        syu_um_s2_per_um_v=STATIC_YU_UM_S2_PER_UM_V * ratio,
-        cvv_per_um=FRICTION_VV_PER_UM * acc, fc_um_s2=FRICTION_COULOMB_UM_S2 * acc,
-        cd_per_s=FRICTION_VISCOUS_PER_S * acc, s0_um_s2=STATIC_UM_S2 * acc)
-
 
 def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: float,
                    ys: list, vs: list, i0: int) -> int:
@@ -310,20 +193,15 @@ def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: f
     cyu = law.cyu_um_s2_per_um_v * u
     fc = law.fc_um_s2
     if stuck:
-        te = law.t_e(y, ku)
-        if abs(te) > t_s:
-            s_new = 1.0 if te > 0.0 else -1.0
-            if abs(te) - (abs(cyu * y) + fc) > 0.0:
-                stuck, s = False, s_new
-            else:
-                t_s = law.static_threshold(u, y)
+        stuck, s_new, t_s = law.break_away(y, u, cyu, ku, t_s)
+        if not stuck:
+            s = s_new
     elif v == 0.0:
-        te = law.t_e(y, ku)
-        ts_new = law.static_threshold(u, y)
-        if abs(te) <= ts_new:
-            stuck, t_s = True, ts_new
+        stuck, s_new, ts_new = law.zero_velocity(y, u, ku)
+        if stuck:
+            t_s = ts_new
         else:
-            s = 1.0 if te > 0.0 else -1.0
+            s = s_new
     hh = 0.5 * h
     for i in range(i0 + 1, i0 + n + 1):
         if not stuck:
@@ -337,14 +215,13 @@ def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: f
                 t = -v / a if a != 0.0 else 0.0
                 y = y + t * (v + 0.5 * t * a)
                 zeros += 1
-                te = law.t_e(y, ku)
-                ts_new = law.static_threshold(u, y)
-                if abs(te) <= ts_new:
+                stk, s_new, ts_new = law.zero_velocity(y, u, ku)
+                if stk:
                     stuck, t_s, v = True, ts_new, 0.0
                 else:
-                    s = 1.0 if te > 0.0 else -1.0
+                    s = s_new
                     r = h - t
-                    a2 = te - (abs(cyu * y) + fc) * s
+                    a2 = law.t_e(y, ku) - (abs(cyu * y) + fc) * s
                     y = y + 0.5 * r * r * a2
                     v = r * a2
         ys[i] = y
