@@ -16,7 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_plant.spinstand import PIVOT_SCALINGS
+from hdd_nn.rbf import READINGS
+from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
 from hdd_sim.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_sim.spinstand.loops import LOOPS
 from hdd_sim.spinstand.report import json_summary, write_figures, write_report
@@ -98,10 +99,20 @@ def build_parser() -> OneLineParser:
     p.add_argument('--quick', action='store_true',
                    help='smoke test: ' + ', '.join(f'{k}={v}' for k, v in QUICK.items())
                         + ' (overrides those flags)')
-    p.add_argument('--no-sensitivity', action='store_true',
-                   help='skip the Section 6 sensitivity runs (alternative readings of the '
-                        'paper: equal-volt friction, LDV-volt controller input, printed '
-                        'widths)')
+    p.add_argument('--readings', default=','.join(d.readings), metavar='LIST',
+                   help='comma-separated readings of Table 1 and the controller input the '
+                        f"Section 6 loop runs under, default first ({', '.join(READINGS)}; "
+                        'default %(default)s)')
+    p.add_argument('--measurement', choices=MEASUREMENTS, default=d.measurement,
+                   help="Section 6 position measurement: 'ldv' (the paper's stand, default) "
+                        "or 'pes' (the benchmark's PES with run-out and demodulation noise)")
+    p.add_argument('--no-track-bias', action='store_true',
+                   help='Section 6 without the quasi-static actuator bias at the test track')
+    p.add_argument('--no-drift', action='store_true',
+                   help='Section 6 without the low-frequency torque drift')
+    p.add_argument('--sensitivity', action='store_true',
+                   help='also the earlier short sensitivity runs (equal-volt friction etc.)')
+    p.add_argument('--no-sensitivity', action='store_true', help='(the default; kept)')
     p.add_argument('--no-figures', action='store_true', help='skip the PNGs')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
@@ -122,7 +133,11 @@ def main(argv: list[str] | None = None) -> int:
               min_periods=args.periods, sweep_seeds=args.sweep_seeds,
               spectrum_seeds=args.spectrum_seeds, spectrum_resolution_hz=args.resolution,
               step_runs=args.step_runs, step_amplitude_um=args.step_amplitude, seed=args.seed,
-              pivot_scaling=args.pivot_scaling, sensitivity=not args.no_sensitivity)
+              pivot_scaling=args.pivot_scaling,
+              sensitivity=args.sensitivity and not args.no_sensitivity,
+              readings=tuple(x for x in args.readings.split(',') if x),
+              measurement=args.measurement, track_bias=not args.no_track_bias,
+              drift=not args.no_drift)
     if args.quick:
         kw.update(QUICK)
     try:

@@ -47,6 +47,7 @@ from hdd_plant.flex import (
     flex_matrix,
 )
 from hdd_plant.model import (
+    GAIN_UM_S2_PER_V,
     PIVOT_SCALINGS,
     PivotLaw,
     peng_law,
@@ -55,6 +56,10 @@ from hdd_plant.model import (
 __all__ = [
     'BENCHMARK_TS_S',
     'DEMAND_KINDS',
+    'DRIFT_FREQUENCIES_HZ',
+    'DRIFT_RMS_UM_S2',
+    'LDV_NOISE_PSD_UM2_PER_HZ',
+    'MEASUREMENTS',
     'MODE1_B2',
     'MODE1_ZETA',
     'NOISE_PSD_UM2_PER_HZ',
@@ -65,6 +70,7 @@ __all__ = [
     'SPINSTAND_GAIN_UM_S2_PER_V',
     'SPINSTAND_SECTIONS',
     'SPINSTAND_TS_S',
+    'TRACK_BIAS_UM_S2',
     'TRACK_PITCH_UM',
     'WINDAGE_PSD_UM2_S4_PER_HZ',
     'SpinDisk',
@@ -122,6 +128,25 @@ NOISE_PSD_UM2_PER_HZ = 2.0 * (1.5e-2 * TRACK_PITCH_UM) ** 2 * BENCHMARK_TS_S
 """Position measurement noise: 1.5e-2 track (1 sigma) at the benchmark rate, um^2/Hz."""
 
 DEMAND_KINDS = ('none', 'sine', 'step')
+
+MEASUREMENTS = ('pes', 'ldv')
+"""Position measurement models: 'pes' (the NSS benchmark's PES: head + run-out + demodulation
+noise) and 'ldv' (the paper's stand, footnote 10: a laser Doppler vibrometer reads the head in
+the lab frame, so neither the disk's run-out nor PES demodulation noise enters; only the LDV's
+noise floor does)."""
+# Polytec does not print a displacement noise floor for the OFV 3001 S we could cite; 1 nm rms
+# per 33 kHz sample (white) is an assumption, a quarter of the benchmark PES noise (4.3 nm).
+LDV_NOISE_PSD_UM2_PER_HZ = 2.0 * (1.0e-3) ** 2 * SPINSTAND_TS_S
+"""LDV noise floor (assumption, docs/spinstand.md): 1 nm rms at 33 kHz, one-sided um^2/Hz."""
+# Peng's flex-cable law (9) -0.02887 atan(0.5886 y_bar) V, at 1 um from its neutral point, as
+# acceleration at Peng's gain: the test track is not where the cable is neutral.
+TRACK_BIAS_UM_S2 = -GAIN_UM_S2_PER_V * 0.02887 * math.atan(0.5886 * 1.0)
+"""Quasi-static actuator bias at the test track (flex-cable preload), um/s^2 (-3.6e6;
+'torque' scaling; multiplied by K / 2.35e8 under 'volt')."""
+DRIFT_FREQUENCIES_HZ = (0.5, 1.1, 2.3, 4.7)
+"""Frequencies of the low-frequency torque drift (sum of sines, seeded phases), Hz."""
+DRIFT_RMS_UM_S2 = 0.1 * abs(TRACK_BIAS_UM_S2)
+"""RMS of the torque drift (assumption: 10 % of the track bias), um/s^2."""
 
 def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -333,7 +358,21 @@ class SpinStandParams:
     windage_psd_um2_s4_per_hz : float
         One-sided PSD of the windage acceleration, (um/s^2)^2/Hz.
     noise_psd_um2_per_hz : float
-        One-sided PSD of the measurement noise, um^2/Hz.
+        One-sided PSD of the PES measurement noise, um^2/Hz.
+    measurement : str
+        :data:`MEASUREMENTS`: 'pes' (default, the benchmark: run-out and PES noise in y) or
+        'ldv' (the paper's stand: y = head + LDV noise floor; ``rro`` then does not reach y).
+    ldv_noise_psd_um2_per_hz : float
+        One-sided PSD of the LDV noise floor, um^2/Hz ('ldv'; switched by ``noise``).
+    track_bias : bool
+        Quasi-static actuator bias at the test track (a constant torque), default off.
+    track_bias_um_s2 : float
+        Its level as an acceleration, um/s^2 (scaled like Peng's bias by ``pivot_scaling``).
+    drift : bool
+        Low-frequency torque drift (sum of sines at :data:`DRIFT_FREQUENCIES_HZ`, seeded
+        phases), default off.
+    drift_rms_um_s2 : float
+        Its RMS, um/s^2 (scaled like the track bias).
     """
 
     ts_s: float = SPINSTAND_TS_S
@@ -350,11 +389,17 @@ class SpinStandParams:
     rro_amplitudes_um: tuple[float, ...] = RRO_AMPLITUDES_UM
     windage_psd_um2_s4_per_hz: float = WINDAGE_PSD_UM2_S4_PER_HZ
     noise_psd_um2_per_hz: float = NOISE_PSD_UM2_PER_HZ
+    measurement: str = 'pes'
+    ldv_noise_psd_um2_per_hz: float = LDV_NOISE_PSD_UM2_PER_HZ
+    track_bias: bool = False
+    track_bias_um_s2: float = TRACK_BIAS_UM_S2
+    drift: bool = False
+    drift_rms_um_s2: float = DRIFT_RMS_UM_S2
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ('rro', 'windage', 'noise'):
+            if f.name in ('rro', 'windage', 'noise', 'track_bias', 'drift'):
                 if not isinstance(v, (bool, np.bool_)):
                     raise ValueError(f'{f.name} must be a bool, got {v!r}')
                 object.__setattr__(self, f.name, bool(v))
@@ -366,6 +411,12 @@ class SpinStandParams:
                 if v not in DISTURBANCES:
                     raise ValueError(
                         f'disturbance must be one of {", ".join(DISTURBANCES)}, got {v!r}')
+            elif f.name == 'measurement':
+                if v not in MEASUREMENTS:
+                    raise ValueError(
+                        f'measurement must be one of {", ".join(MEASUREMENTS)}, got {v!r}')
+            elif f.name == 'track_bias_um_s2':
+                object.__setattr__(self, f.name, _real(f.name, v))
             elif f.name == 'pivot_scaling':
                 if v not in PIVOT_SCALINGS:
                     raise ValueError(
@@ -401,8 +452,21 @@ class SpinStandParams:
 
     @property
     def noise_sigma_um(self) -> float:
-        """Per-sample standard deviation of the measurement noise, um."""
-        return math.sqrt(self.noise_psd_um2_per_hz / (2.0 * self.ts_s))
+        """Per-sample standard deviation of the measurement noise (PES or LDV), um."""
+        psd = self.noise_psd_um2_per_hz if self.measurement == 'pes' \
+            else self.ldv_noise_psd_um2_per_hz
+        return math.sqrt(psd / (2.0 * self.ts_s))
+
+    @property
+    def rro_in_measurement(self) -> bool:
+        """True if run-out enters y (switched on, and a PES measurement)."""
+        return self.rro and self.measurement == 'pes'
+
+    @property
+    def torque_scale(self) -> float:
+        """Factor of the track bias and drift levels: 1 ('torque'), K / 2.35e8 ('volt')."""
+        return 1.0 if self.pivot_scaling == 'torque' else \
+            self.gain_um_s2_per_v / GAIN_UM_S2_PER_V
 
     @property
     def rro_frequencies_hz(self) -> tuple[float, ...]:
@@ -432,7 +496,8 @@ class SpinDisk:
     def reset(self) -> None:
         """Restart the realisation: draw the RRO phases, rewind the noise streams."""
         p = self.params
-        rro_ss, wind_ss, noise_ss = np.random.SeedSequence(p.seed).spawn(3)
+        # A fourth child for the drift: spawn keys 0-2 (and so every earlier realisation) stay.
+        rro_ss, wind_ss, noise_ss, drift_ss = np.random.SeedSequence(p.seed).spawn(4)
         rng_rro = np.random.Generator(np.random.PCG64(rro_ss))
         self.phases = tuple(2.0 * math.pi * float(x) for x in
                             rng_rro.random(len(p.rro_amplitudes_um)))
@@ -440,10 +505,19 @@ class SpinDisk:
         self._noise = np.random.Generator(np.random.PCG64(noise_ss))
         self._sw = p.windage_sigma_um_s2
         self._sn = p.noise_sigma_um
+        rng_drift = np.random.Generator(np.random.PCG64(drift_ss))
+        self.drift_phases = tuple(2.0 * math.pi * float(x) for x in
+                                  rng_drift.random(len(DRIFT_FREQUENCIES_HZ)))
+        scale = p.torque_scale
+        self._bias = p.track_bias_um_s2 * scale if p.track_bias else 0.0
+        # Equal amplitudes; the RMS of a sum of unit sines is sqrt(n / 2).
+        self._drift_a = (p.drift_rms_um_s2 * scale / math.sqrt(0.5 * len(DRIFT_FREQUENCIES_HZ))
+                         if p.drift else 0.0)
+        self._drift_w = tuple(2.0 * math.pi * f for f in DRIFT_FREQUENCIES_HZ)
 
     def rro_um(self, k: int) -> float:
         """Run-out r(k) = sum_h A_h sin(omega_h t_k + phi_h), um (0 when switched off)."""
-        if not self.params.rro:
+        if not self.params.rro_in_measurement:
             return 0.0
         t = k * self.params.ts_s
         r = 0.0
@@ -456,6 +530,20 @@ class SpinDisk:
         """Next windage acceleration w(k), um/s^2 (held over one sample)."""
         return self._sw * float(self._wind.standard_normal()) if self.params.windage else 0.0
 
+    def torque_um_s2(self, k: int) -> float:
+        """Torque disturbance of sample k as acceleration: windage w(k) (next draw) + track
+        bias + drift(t_k), um/s^2."""
+        w = self.windage_um_s2()
+        if self._bias != 0.0:
+            w = w + self._bias
+        if self._drift_a != 0.0:
+            t = k * self.params.ts_s
+            dr = 0.0
+            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
+                dr += math.sin(om * t + ph)
+            w = w + self._drift_a * dr
+        return w
+
     def noise_um(self) -> float:
         """Next measurement noise n(k), um."""
         return self._sn * float(self._noise.standard_normal()) if self.params.noise else 0.0
@@ -466,16 +554,26 @@ class SpinDisk:
         Returns
         -------
         rro_um, windage_um_s2, noise_um : ndarray, shape (n_steps,)
+            Run-out in y, torque disturbance (windage + track bias + drift, as
+            :meth:`torque_um_s2`), measurement noise.
         """
         p = self.params
         k = np.arange(n_steps)
         r = np.zeros(n_steps)
-        if p.rro:
+        if p.rro_in_measurement:
             t = k * p.ts_s
             for a, w, ph in zip(p.rro_amplitudes_um, self._omega, self.phases, strict=True):
                 r += a * np.sin(w * t + ph)
         w = self._sw * self._wind.standard_normal(n_steps) if p.windage else np.zeros(n_steps)
         n = self._sn * self._noise.standard_normal(n_steps) if p.noise else np.zeros(n_steps)
+        if self._bias != 0.0:
+            w = w + self._bias
+        if self._drift_a != 0.0:
+            t = k * p.ts_s
+            dr = np.zeros(n_steps)
+            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
+                dr += np.sin(om * t + ph)
+            w = w + self._drift_a * dr
         return r, w, n
 
 
@@ -539,6 +637,20 @@ class SpinStandPlant:
         return self._rro
 
     @property
+    def torque_um_s2(self, k: int) -> float:
+        """Torque disturbance of sample k as acceleration: windage w(k) (next draw) + track
+        bias + drift(t_k), um/s^2."""
+        w = self.windage_um_s2()
+        if self._bias != 0.0:
+            w = w + self._bias
+        if self._drift_a != 0.0:
+            t = k * self.params.ts_s
+            dr = 0.0
+            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
+                dr += math.sin(om * t + ph)
+            w = w + self._drift_a * dr
+        return w
+
     def noise_um(self) -> float:
         """Measurement noise n(k), um."""
         return self._noise
@@ -595,7 +707,7 @@ class SpinStandPlant:
         u = float(u_v)
         if not math.isfinite(u):
             raise ValueError(f'u_v must be finite, got {u_v!r}')
-        w = self._disk.windage_um_s2()
+        w = self._disk.torque_um_s2(self._k)
         kg = self._k_gain
         st = self._state
         v_start = st[1]

@@ -427,7 +427,7 @@ class BatchRbf:
 # The loop
 # --------------------------------------------------------------------------------------------
 
-RECORDABLE = ('y', 'd', 'u_linear', 'u_nn', 'f_hat', 'f_true', 'pivot', 'head')
+RECORDABLE = ('y', 'd', 'u_linear', 'u_nn', 'f_hat', 'f_true', 'pivot', 'head', 'weights')
 
 
 def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
@@ -457,6 +457,7 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
     Returns
     -------
     dict of str -> ndarray, shape (n_runs, n_steps)
+        ('weights': shape (n_runs, n_steps, n_nodes), w(k) that produced u_NL(k), padded.)
     """
     bad = [r for r in record if r not in RECORDABLE]
     if bad:
@@ -464,7 +465,11 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
     n_runs, n_steps = demand_um.shape
     if plant.n_runs != n_runs:
         raise ValueError(f'plant has {plant.n_runs} runs, demand {n_runs}')
-    out = {r: np.empty((n_runs, n_steps)) for r in record}
+    if 'weights' in record and nn is None:
+        raise ValueError('cannot record weights without an add-on')
+    out = {r: np.empty((n_runs, n_steps)) for r in record if r != 'weights'}
+    if 'weights' in record:
+        out['weights'] = np.empty((n_runs, n_steps, nn.n_nodes))
     zero = np.zeros(n_runs)
     rec = {r: out[r] for r in record}
     every = max(1, n_steps // 200)
@@ -494,6 +499,8 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
             rec['f_hat'][:, k] = f_hat
         if 'pivot' in rec:
             rec['pivot'][:, k] = plant.y_pivot
+        if 'weights' in rec:
+            rec['weights'][:, k, :] = nn.w_out
         if 'head' in rec:
             rec['head'][:, k] = getattr(plant, 'head', plant.y_um)
         plant.step(u)

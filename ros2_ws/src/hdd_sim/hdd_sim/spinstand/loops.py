@@ -167,11 +167,13 @@ class LoopSpec:
     def disk_params(self, seed: int, *, rro: bool = True, windage: bool = True,
                     noise: bool = True, disturbance: str = 'full',
                     pivot_scaling: str = 'torque',
-                    sensor_um_per_unit: float = 1.0) -> SpinStandParams:
+                    sensor_um_per_unit: float = 1.0, measurement: str = 'pes',
+                    track_bias: bool = False, drift: bool = False) -> SpinStandParams:
         """Disk/plant parameters of one run of this loop (ts and switches)."""
         return SpinStandParams(ts_s=self.ts_s, seed=seed, rro=rro, windage=windage,
                                noise=noise, disturbance=disturbance,
-                               pivot_scaling=pivot_scaling,
+                               pivot_scaling=pivot_scaling, measurement=measurement,
+                               track_bias=track_bias, drift=drift,
                                gain_um_s2_per_v=SpinStandParams().gain_um_s2_per_v
                                * sensor_um_per_unit,
                                delay_s=SpinStandParams().delay_s if self.name == 'section6'
@@ -273,6 +275,7 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
                  record: Sequence[str] = ('y', 'd'), disturbance: str = 'full',
                  rro: bool = True, windage: bool = True, noise: bool = True,
                  pivot_scaling: str = 'torque', sensor_um_per_unit: float = 1.0,
+                 measurement: str = 'pes', track_bias: bool = False, drift: bool = False,
                  progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
     """Many runs of one loop at once with the batched engine.
 
@@ -297,6 +300,10 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
         :func:`hdd_plant.spinstand.peng_law`; the Section 5 loop is Peng's plant itself).
     sensor_um_per_unit : float
         Reading of the Section 6 controller's input unit (:meth:`LoopSpec.controller`).
+    measurement : str
+        'pes' or 'ldv' (:data:`hdd_plant.spinstand.MEASUREMENTS`; Section 5 loop: 'pes' only).
+    track_bias, drift : bool
+        Quasi-static track bias and low-frequency torque drift (Section 6 loop only).
     progress : callable, optional
         ``progress(k, n_steps)``.
 
@@ -313,8 +320,11 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
     dparams = [spec.disk_params(int(s), rro=rro, windage=windage, noise=noise,
                                 disturbance=disturbance, pivot_scaling=pivot_scaling,
-                                sensor_um_per_unit=sensor_um_per_unit)
+                                sensor_um_per_unit=sensor_um_per_unit,
+                                measurement=measurement, track_bias=track_bias, drift=drift)
                for s in seeds]
+    if loop != 'section6' and (measurement != 'pes' or track_bias or drift):
+        raise ValueError('measurement, track_bias and drift apply to the section6 loop only')
     y_add = u_add = None
     if loop == 'section6':
         plant = BatchSpinStand(dparams, n_steps)

@@ -25,7 +25,12 @@ from scipy import signal
 from scipy.optimize import brentq
 
 __all__ = [
+    'DSA_LINES',
+    'DSA_SPANS_HZ',
     'amplitude_spectrum',
+    'dsa_spectrum',
+    'line_at',
+    'settle_time',
     'bandwidth_3db',
     'closed_loop_poles',
     'controller_state_space',
@@ -173,6 +178,85 @@ def amplitude_spectrum(x: np.ndarray, ts_s: float, nperseg: int) -> tuple[np.nda
     amp = np.sqrt(power) * 2.0 / w.sum()
     amp[0] *= 0.5
     return np.fft.rfftfreq(nperseg, ts_s), amp
+
+
+DSA_SPANS_HZ = tuple(102400.0 / 2 ** i for i in range(16))
+"""Base-band spans of the HP 35670A (one channel: 102.4 kHz / 2^n), Hz."""
+DSA_LINES = (100, 200, 400, 800, 1600)
+"""Line counts the HP 35670A offers (400 is its preset)."""
+
+
+def dsa_spectrum(x: np.ndarray, ts_s: float, span_hz: float, lines: int,
+                 overlap: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude spectrum as a dynamic signal analyser shows it (HP 35670A emulation), um.
+
+    The analyser's record is ``lines / span_hz`` long and its lines are ``n span / lines``,
+    n = 0 .. lines. Here each record of the 33 kHz signal is that long rounded to whole samples
+    (N), so the lines are n / (N ts) (32.0 Hz for 12.8 kHz / 400 lines becomes 31.99 Hz); it is
+    Hann-windowed, DC coupled (no mean removed, as an analyser on DC coupling: a quasi-static
+    offset leaks into the first lines), transformed, and |X| RMS-averaged over records
+    (overlap ``overlap``) and rows. A sine on a line reads its amplitude.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n_runs, N) or (N,)
+        Position error records, um.
+    ts_s : float
+        Sample period, s.
+    span_hz : float
+        Span, Hz (below the Nyquist frequency of ``ts_s``).
+    lines : int
+        Number of lines.
+    overlap : float
+        Record overlap, 0 <= overlap < 1.
+
+    Returns
+    -------
+    f_hz : ndarray, shape (lines + 1,)
+    amplitude_um : ndarray, same shape
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    if not 0.0 < span_hz < 0.5 / ts_s:
+        raise ValueError(f'span_hz must lie in (0, Nyquist), got {span_hz!r}')
+    n = round(lines / span_hz / ts_s)
+    if n > x.shape[1]:
+        raise ValueError(f'records of {n} samples do not fit into {x.shape[1]}')
+    w = signal.get_window('hann', n)
+    step = max(1, round(n * (1.0 - overlap)))
+    starts = range(0, x.shape[1] - n + 1, step)
+    segs = np.stack([x[:, s:s + n] for s in starts], axis=1)
+    spec = np.fft.rfft(segs * w, axis=-1)[..., :lines + 1]
+    f = np.fft.rfftfreq(n, ts_s)[:lines + 1]
+    amp = np.sqrt(np.mean(np.abs(spec) ** 2, axis=(0, 1))) * 2.0 / w.sum()
+    amp[0] *= 0.5
+    return f, amp
+
+
+def line_at(f_hz: np.ndarray, values: np.ndarray, f0_hz: float) -> tuple[float, float]:
+    """(frequency, value) of the line nearest ``f0_hz`` (as read off an analyser display)."""
+    i = int(np.argmin(np.abs(f_hz - f0_hz)))
+    return float(f_hz[i]), float(values[i])
+
+
+def settle_time(t_s: np.ndarray, x: np.ndarray, band: float) -> float:
+    """Time of the last sample at which |x| exceeds ``band`` (``t_s[0]`` if none), s.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (N,)
+        Times, s.
+    x : ndarray, shape (N,) or (N, m)
+        Deviation from the final value (rows: samples; a vector's Euclidean norm is used).
+    band : float
+        Threshold, same unit as x.
+    """
+    x = np.asarray(x, dtype=float)
+    mag = np.abs(x) if x.ndim == 1 else np.linalg.norm(x, axis=1)
+    out = np.nonzero(mag > band)[0]
+    if out.size == 0:
+        return float(t_s[0])
+    i = int(out[-1]) + 1
+    return float(t_s[min(i, len(t_s) - 1)])
 
 
 def welch_psd(x: np.ndarray, ts_s: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:

@@ -46,11 +46,23 @@ def _clean(x):
 
 JSON_LOOP_KEYS = ('crossover_hz', 'phase_margin_deg', 'gain_margin_db')
 JSON_CONFIG_KEYS = ('er_peak_db', 'er_bandwidth_hz', 'er_10hz_db', 'psd_30hz_db',
-                    'pes_3sigma_um')
+                    'pes_3sigma_um', 'adaptation_time_ms')
+
+
+def _json_loop(lp: dict) -> dict:
+    cfgs = {}
+    for c, row in lp['configs'].items():
+        cfgs[c] = {**{k: row[k] for k in JSON_CONFIG_KEYS},
+                   **{k: v for k, v in row.items() if k not in JSON_CONFIG_KEYS}}
+    return {**{k: lp[k] for k in JSON_LOOP_KEYS},
+            **{k: v for k, v in lp.items() if k not in (*JSON_LOOP_KEYS, 'configs')},
+            'configs': cfgs}
 
 
 def json_summary(summary: dict) -> dict:
-    """The --json document: acceptance keys first, then everything else per loop/config."""
+    """The --json document: acceptance keys first, then everything else per loop/config;
+    ``readings``: the Section 6 loop under every reading (the default first)."""
+    readings = {r: _json_loop(lp) for r, lp in summary.get('readings', {}).items()}
     loops = {}
     for name, lp in summary['loops'].items():
         cfgs = {}
@@ -61,7 +73,7 @@ def json_summary(summary: dict) -> dict:
                        **{k: v for k, v in lp.items() if k not in (*JSON_LOOP_KEYS,
                                                                     'configs')},
                        'configs': cfgs}
-    return _clean({'loops': loops, 'runtime_s': summary['runtime_s'],
+    return _clean({'loops': loops, 'readings': readings, 'runtime_s': summary['runtime_s'],
                    'runtime_per_loop_s': summary['runtime_per_loop_s'],
                    'sensitivity': summary.get('sensitivity'), 'config': summary['config']})
 
@@ -198,8 +210,11 @@ def write_report(summary: dict, out: Path, figures: list[str], how: str = '') ->
         f"resolution (Hann, 50 % overlap); {cfg['step_runs']} step responses of "
         f"{cfg['step_amplitude_um']:g} um per configuration after "
         f"{cfg['step_pre_s'] * 1e3:g} ms of track following; base seed {cfg['seed']}.", '']
+    if summary.get('readings'):
+        lines += _readings(summary['readings'])
     s6 = summary['loops'].get('section6')
     if s6 is not None:
+        lines += [f"## Details under the default reading ({s6.get('reading')})", '']
         lines += _section6(s6)
     if summary.get('sensitivity'):
         lines += _sensitivity(summary['sensitivity'])
@@ -213,6 +228,118 @@ def write_report(summary: dict, out: Path, figures: list[str], how: str = '') ->
     path = out / 'report.md'
     path.write_text('\n'.join(lines))
     return path
+
+
+#: What each reading explains and what not (written from the measured results, issue 10).
+READING_NOTES = {
+    'literal': (
+        'The printed numbers in um (4.85, 8.80 um): default by the rule of docs/nn.md (the '
+        'literal text stands because it neither diverges nor contradicts a printed number). '
+        'The nine Gaussians are nearly flat over +-1 um, so each set acts as one bias node of '
+        'gain sum Gamma_ii: it explains why more nodes help (larger total gain, the paper\'s '
+        '"reduced for increasing number l") and the small high-frequency effect; it does not '
+        'give node sets with different shapes, and reaches 15-20 dB at 10 Hz only with nine '
+        'nodes, if at all.'),
+    'reciprocal': (
+        'sqrt(17)/20, sqrt(5.17)/20 um (0.206, 0.114 um), the reading before issue 10: the '
+        'off-centre nodes are barely excited by the error, so every set acts as node 5 alone; '
+        'it explains the paper\'s "reasonable overlapping" least badly along dy, but not the '
+        'paper\'s differences between node sets nor its size of improvement.'),
+    'product': (
+        '"5.17" read as 5 x 17 (4.85, 2.17 um; Section 5\'s ratio sig_dy / sig_y = 1/sqrt(5)): '
+        'behaves like the literal reading because both widths are still far wider than the '
+        'centre spread; it explains the typography, not the results any better.'),
+    'ldv': (
+        'Positions in the LDV\'s volts at 2 um/V (controller gain per um halved, plant gain '
+        'doubled so the linear loop is unchanged; widths 9.70, 17.6 um; Gamma per um halved): '
+        'the add-on is weaker against a controller of half the DC gain per um; it explains the '
+        '2 um/V of Figs. 8-10 but Table 1 prints its centres in um.'),
+    'ldv-reciprocal': (
+        'The reciprocal widths in LDV volts (0.412, 0.227 um): the best "overlapping of all '
+        'nine", at the price of two assumptions (a unit for the widths and an inverted '
+        'fraction).'),
+}
+
+
+def _readings(readings: dict) -> list[str]:
+    """Tables 3 and 4 under every reading, side by side with the paper's numbers."""
+    t3, t4 = PAPER['table3'], PAPER['table4']
+    names = list(readings)
+    out = ['## Section 6 under each reading of the paper (default first)', '',
+           'Readings of Table 1\'s widths and of the controller input (hdd_nn.rbf.READINGS, '
+           'docs/nn.md). Default: **' + names[0] + '**, picked by the rule "the literal text '
+           'unless it demonstrably fails (diverges, or contradicts another printed fact)", '
+           'not by closeness to the paper\'s results.', '',
+           '### Table 3 under each reading: ER peak (dB) / bandwidth -3 dB (Hz) / FFT 830 Hz / '
+           'FFT 1850 Hz (dB)', '',
+           '| configuration | paper | ' + ' | '.join(names) + ' |',
+           '|---|---|' + '---|' * len(names)]
+    first = readings[names[0]]['configs']
+    for c in first:
+        p = t3.get(c)
+        cells = []
+        for r in names:
+            row = readings[r]['configs'][c]
+            cells.append(f"{_fmt(row['er_peak_db'])} / {_fmt(row['er_bandwidth_hz'], 0)} / "
+                         f"{_fmt(row['fft_830hz_db'])} / {_fmt(row['fft_1850hz_db'])}")
+        out.append(f"| {first[c]['label']} | {p[0]:g} / {p[1]:g} / {p[2]:g} / {p[3]:g} | "
+                   + ' | '.join(cells) + ' |')
+    out += ['', '### Table 4 under each reading: improvement over the linear loop, ER at '
+            '10 Hz / FFT at 30 Hz (dB)', '',
+            '| observed improvement | paper | ' + ' | '.join(names) + ' |',
+            '|---|---|' + '---|' * len(names)]
+    cells235, cellsmax = [], []
+    for r in names:
+        rows = readings[r]['configs']
+        r235 = rows['table2-nodes235']
+        cells235.append(f"{_fmt(r235['er_improvement_10hz_db'])} / "
+                        f"{_fmt(r235['fft_improvement_30hz_db'])}")
+        cellsmax.append(f"{_fmt(max(x['er_improvement_10hz_db'] for x in rows.values()))} / "
+                        f"{_fmt(max(x['fft_improvement_30hz_db'] for x in rows.values()))}")
+    out += [f"| with active nodes (2,3,5) | {t4['nodes235'][0]:g} / {t4['nodes235'][1]:g} | "
+            + ' | '.join(cells235) + ' |',
+            f"| maximal | {t4['maximal'][0]:g} / {t4['maximal'][1]:g} | "
+            + ' | '.join(cellsmax) + ' |', '',
+            '### Adaptation time (ms): weights after the step / weights from rest / error '
+            'after the step (paper: "within 1-3 ms", "2-3 ms without prior initialization")', '',
+            '| configuration | ' + ' | '.join(names) + ' |', '|---|' + '---|' * len(names)]
+    for c in first:
+        if c == 'linear':
+            continue
+        cells = []
+        for r in names:
+            row = readings[r]['configs'][c]
+            cells.append(f"{_fmt(row['adaptation_time_ms'])} / "
+                         f"{_fmt(row['adaptation_time_from_rest_ms'])} / "
+                         f"{_fmt(row['adaptation_time_error_ms'])}")
+        out.append(f"| {first[c]['label']} | " + ' | '.join(cells) + ' |')
+    lp0 = readings[names[0]]
+    dff = lp0.get('df_frequencies_hz', [])
+    out += ['', '### Describing-function test (default reading): error rejection (dB) '
+            'against excitation amplitude', '',
+            '| configuration | ' + ' | '.join(
+                f'{f:.0f} Hz, {a}' for f in dff for a in first['linear']['df_er_db'][
+                    f'{f:.1f}Hz']) + ' |',
+            '|---|' + '---|' * (len(dff) * len(first['linear']['df_er_db'][f'{dff[0]:.1f}Hz'])
+                                if dff else 0)]
+    for row in first.values():
+        vals = [v for f in dff for v in row['df_er_db'][f'{f:.1f}Hz'].values()]
+        out.append(f"| {row['label']} | " + ' | '.join(_fmt(v, 2) for v in vals) + ' |')
+    keys = list(first['linear']['dsa_30hz'])
+    out += ['', '### "FFT at 30 Hz" at several analyser settings (default reading): '
+            'improvement over the linear loop (dB), line read', '',
+            '| configuration | ' + ' | '.join(
+                f"{k} ({first['linear']['dsa_30hz'][k]['resolution_hz']:g} Hz lines, line at "
+                f"{first['linear']['dsa_30hz'][k]['line_hz']:.1f} Hz)" for k in keys) + ' |',
+            '|---|' + '---|' * len(keys)]
+    for row in first.values():
+        cells = [_fmt(first['linear']['dsa_30hz'][k]['db'] - row['dsa_30hz'][k]['db'])
+                 + f" ({_fmt(row['dsa_30hz'][k]['db'])})" for k in keys]
+        out.append(f"| {row['label']} | " + ' | '.join(cells) + ' |')
+    out += ['', '### What each reading explains and what not', '']
+    for r in names:
+        out += [f'* **{r}**: ' + READING_NOTES.get(r, ''), '']
+    return out
 
 
 def _section6(lp: dict) -> list[str]:

@@ -25,17 +25,22 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from hdd_common.metrics import step_metrics
-from hdd_plant.spinstand import PIVOT_SCALINGS
+from hdd_nn.rbf import DEFAULT_READING, INPUT_UNITS, READINGS, TABLE2_NODE_SETS, table1_config
+from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
 from hdd_sim.spinstand.loops import LOOPS, batched_runs, nn_config
 from hdd_sim.spinstand.measure import (
+    DSA_LINES,
     amplitude_spectrum,
     bandwidth_3db,
     closed_loop_poles,
+    dsa_spectrum,
     error_rejection_db,
     first_harmonic,
+    line_at,
     log_grid,
     margins,
     peak,
+    settle_time,
     sigma3,
     snap_frequency,
     step_average,
@@ -106,8 +111,23 @@ class StudyConfig:
         Bias/friction scaling of the spin stand, 'torque' or 'volt'
         (:func:`hdd_plant.spinstand.peng_law`).
     sensitivity : bool
-        Also run :func:`run_sensitivity` (Section 6: the low-frequency figures under the
-        alternative readings of the paper).
+        Also run :func:`run_sensitivity` (the earlier, shorter look at the readings; off by
+        default, the readings below replace it).
+    readings : tuple of str
+        Readings of Table 1 and of the controller input (:data:`hdd_nn.rbf.READINGS`) the
+        Section 6 loop is run under, the default :data:`hdd_nn.rbf.DEFAULT_READING` first.
+    measurement : str
+        Section 6 position measurement, 'ldv' (default: the paper's stand) or 'pes'.
+    track_bias, drift : bool
+        Section 6 quasi-static track bias and low-frequency torque drift (default on).
+    dsa : tuple of (float, int)
+        Analyser settings (span Hz, lines) of the spectra; the first gives the ``fft_*`` keys,
+        every one gives a ``dsa_30hz`` entry.
+    df_amplitudes_um : tuple of float
+        Excitation amplitudes of the describing-function test (10 Hz and the peak), um.
+    adapt_band : float
+        Fraction of the total change of the mean weights (and of the linear loop's steady
+        error) that ends adaptation.
     """
 
     loops: tuple[str, ...] = ('section6', 'section5')
@@ -127,7 +147,14 @@ class StudyConfig:
     step_post_s: float = 0.04
     seed: int = 0
     pivot_scaling: str = 'torque'
-    sensitivity: bool = True
+    sensitivity: bool = False
+    readings: tuple[str, ...] = (DEFAULT_READING, 'reciprocal', 'product', 'ldv')
+    measurement: str = 'ldv'
+    track_bias: bool = True
+    drift: bool = True
+    dsa: tuple[tuple[float, int], ...] = ((3200.0, 400), (12800.0, 400), (6400.0, 400))
+    df_amplitudes_um: tuple[float, ...] = (0.1, 0.2, 0.5)
+    adapt_band: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -138,9 +165,36 @@ class StudyConfig:
                     raise ValueError(f'loops must be a non-empty subset of {tuple(LOOPS)}, '
                                      f'got {v!r}')
                 object.__setattr__(self, 'loops', v)
-            elif f.name == 'sensitivity':
+            elif f.name in ('sensitivity', 'track_bias', 'drift'):
                 if not isinstance(v, bool):
-                    raise ValueError(f'sensitivity must be a bool, got {v!r}')
+                    raise ValueError(f'{f.name} must be a bool, got {v!r}')
+            elif f.name == 'readings':
+                v = tuple(v)
+                if not v or any(x not in READINGS for x in v) or len(set(v)) != len(v):
+                    raise ValueError(f'readings must be distinct names of {tuple(READINGS)}, '
+                                     f'got {v!r}')
+                object.__setattr__(self, 'readings', v)
+            elif f.name == 'measurement':
+                if v not in MEASUREMENTS:
+                    raise ValueError(f'measurement must be one of {MEASUREMENTS}, got {v!r}')
+            elif f.name == 'dsa':
+                try:
+                    v = tuple((float(a), int(b)) for a, b in v)
+                except (TypeError, ValueError):
+                    raise ValueError(f'dsa must be (span Hz, lines) pairs, got {v!r}') from None
+                if not v or any(not 0.0 < a < 16500.0 or b not in DSA_LINES for a, b in v):
+                    raise ValueError(f'dsa must be (span < 16.5 kHz, lines in {DSA_LINES}) '
+                                     f'pairs, got {v!r}')
+                object.__setattr__(self, 'dsa', v)
+            elif f.name == 'df_amplitudes_um':
+                v = tuple(v)
+                if not v or any(isinstance(a, bool) or not isinstance(a, (int, float))
+                                or not (math.isfinite(a) and a > 0.0) for a in v):
+                    raise ValueError(f'df_amplitudes_um must be positive numbers, got {v!r}')
+                object.__setattr__(self, 'df_amplitudes_um', tuple(float(a) for a in v))
+            elif f.name == 'adapt_band':
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 1.0:
+                    raise ValueError(f'adapt_band must lie in (0, 1), got {v!r}')
             elif f.name == 'pivot_scaling':
                 if v not in PIVOT_SCALINGS:
                     raise ValueError(f'pivot_scaling must be one of {PIVOT_SCALINGS}, '
@@ -208,48 +262,101 @@ def _sine(f_hz: np.ndarray, amplitude_um: float, n_steps: int, ts_s: float) -> n
 
 
 def _sweep_batch(loop: str, cfg: StudyConfig, plan, n_window: int, n_settle: int,
-                 sweep: dict, prog: Progress, label: str, extra=(), pes=None) -> None:
+                 sweep: dict, prog: Progress, label: str, extra=(), pes=None, *,
+                 opts: dict, resolve, df_plan=(), df=None) -> None:
     """Run sine points ``plan`` [(config, f, seed index)] (and d = 0 runs ``extra``).
 
     Each sine run is snapped to a whole number of cycles in at most ``n_window`` samples and
     measured over its last window; |E| of every seed is appended to ``sweep[config]``.
+    ``df_plan`` [(config, f, seed index, amplitude)] are describing-function runs, their error
+    rejection (dB) stored in ``df[(config, f, amplitude)]``. ``opts`` go to
+    :func:`batched_runs`; ``resolve(name)`` gives a configuration's RbfConfig (or None).
     """
     ts = LOOPS[loop].ts_s
     n_steps = n_settle + n_window
-    runs_cfg, runs_seed, runs_f, meta = [], [], [], []
+    runs_cfg, runs_seed, runs_f, runs_a, meta = [], [], [], [], []
     for c, f, i in plan:
         fs, nw, _ = snap_frequency(f, ts, n_window)
         for r in range(cfg.sweep_seeds):
             runs_cfg.append(c)
             runs_seed.append(cfg.seed + 10_000 * r + i)
             runs_f.append(fs)
-            meta.append(('er', c, fs, nw))
+            runs_a.append(cfg.amplitude_um)
+            meta.append(('er', c, fs, nw, f))
+    for c, f, i, amp in df_plan:
+        fs, nw, _ = snap_frequency(f, ts, n_window)
+        runs_cfg.append(c)
+        runs_seed.append(cfg.seed + 300_000 + i)
+        runs_f.append(fs)
+        runs_a.append(amp)
+        meta.append(('df', c, fs, nw, (f, amp)))
     for c, j in extra:
         runs_cfg.append(c)
         runs_seed.append(cfg.seed + 100_000 + j)
         runs_f.append(0.0)
-        meta.append(('pes', c, 0.0, 0))
+        runs_a.append(0.0)
+        meta.append(('pes', c, 0.0, 0, None))
     f_runs = np.array(runs_f)
-    amp = np.where(f_runs > 0.0, cfg.amplitude_um, 0.0)
-    dem = amp[:, None] * _sine(f_runs, 1.0, n_steps, ts)
+    dem = np.array(runs_a)[:, None] * _sine(f_runs, 1.0, n_steps, ts)
     prog.start(f'{loop}: {label} ({len(runs_cfg)} runs)')
-    out = batched_runs(loop, runs_cfg, runs_seed, dem, record=('y', 'd'), progress=prog,
-                       pivot_scaling=cfg.pivot_scaling)
+    out = batched_runs(loop, [resolve(c) for c in runs_cfg], runs_seed, dem,
+                       record=('y', 'd'), progress=prog, **opts)
     e = out['y'] - out['d']
     per_point: dict[tuple, list] = {}
-    for row, (kind, c, fs, nw) in enumerate(meta):
+    for row, (kind, c, fs, nw, extra_info) in enumerate(meta):
         if kind == 'er':
             k0 = n_steps - nw
             per_point.setdefault((c, fs), []).append(
                 abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))))
+        elif kind == 'df':
+            k0 = n_steps - nw
+            f_nom, amp = extra_info
+            df[(c, f_nom, amp)] = float(error_rejection_db(
+                abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))), amp))
         else:
             pes[c].append(e[row, n_settle:])
     for (c, fs), mags in per_point.items():
         sweep[c].append((fs, mags))
 
 
-def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> dict:
-    """All measurements of one loop.
+def _adaptation(t_s: np.ndarray, w_mean: np.ndarray, band: float) -> float:
+    """Adaptation time of mean weights ``w_mean`` (shape (N, m)) after ``t_s[0]``, ms.
+
+    The time after which the mean weight vector stays within ``band`` of its total excursion
+    from its final value (mean of the last 2 ms): the last time ||w(k) - w_end|| exceeds
+    band * max_k ||w(k) - w_end||. NaN if the weights do not move.
+    """
+    n_end = max(1, round(0.002 / float(t_s[1] - t_s[0])))
+    w_end = w_mean[-n_end:].mean(axis=0)
+    dev = w_mean - w_end
+    mx = float(np.max(np.linalg.norm(dev, axis=1)))
+    if not mx > 0.0:
+        return float('nan')
+    return 1e3 * (settle_time(t_s, dev, band * mx) - float(t_s[0]))
+
+
+def loop_options(loop: str, cfg: StudyConfig, reading: str | None) -> tuple[dict, object]:
+    """(:func:`batched_runs` options, name -> RbfConfig resolver) of a loop under a reading."""
+    if loop != 'section6':
+        return {'pivot_scaling': cfg.pivot_scaling}, nn_config
+    reading = reading if reading is not None else DEFAULT_READING
+    unit = INPUT_UNITS[READINGS[reading][1]]
+    cache = {}
+
+    def resolve(name):
+        if name not in cache:
+            cache[name] = table1_config(TABLE2_NODE_SETS[name], name=name, reading=reading) \
+                if name in TABLE2_NODE_SETS else nn_config(name)
+        return cache[name]
+
+    return ({'pivot_scaling': cfg.pivot_scaling, 'sensor_um_per_unit': unit,
+             'measurement': cfg.measurement, 'track_bias': cfg.track_bias,
+             'drift': cfg.drift}, resolve)
+
+
+def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
+             reading: str | None = None) -> dict:
+    """All measurements of one loop (Section 6: under ``reading``, default the default one).
 
     Returns
     -------
@@ -261,11 +368,14 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
     ts = spec.ts_s
     prog = progress if progress is not None else Progress(False)
     names = spec.configs
+    opts, resolve = loop_options(loop, cfg, reading)
     nyq = 0.5 / ts
     f_hi = min(cfg.f_max_hz, 0.8 * nyq)
     n_settle = round(cfg.settle_s / ts)
     nperseg = round(1.0 / (cfg.spectrum_resolution_hz * ts))
-    n_window = max(math.ceil(cfg.min_periods / (cfg.f_min_hz * ts)), 2 * nperseg)
+    dsa = [(a, b) for a, b in cfg.dsa if a < nyq]
+    n_dsa = max([round(b / a / ts) for a, b in dsa], default=0)
+    n_window = max(math.ceil(cfg.min_periods / (cfg.f_min_hz * ts)), 2 * nperseg, n_dsa)
 
     # --- linear loop: margins, stability, analytic sensitivity -------------------------------
     mg = margins(spec.loop_response, max(1.0, 0.1 * cfg.f_min_hz), 0.999 * nyq)
@@ -280,13 +390,22 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
     pes: dict[str, list] = {c: [] for c in names}
     plan = [(c, f, i) for c in names for i, f in enumerate(long_f)]
     extra = [(c, j) for c in names for j in range(cfg.spectrum_seeds)]
+    # describing-function test: the lowest frequency and the linear loop's resonant peak
+    f_an0 = np.geomspace(cfg.f_min_hz, 0.999 * nyq, 3000)
+    s_an0 = np.abs(1.0 / (1.0 + spec.loop_response(f_an0)))
+    df_freqs = (cfg.f_min_hz, float(f_an0[int(np.argmax(s_an0))]))
+    df_plan = [(c, f, 10 * i + j, a) for c in names for i, f in enumerate(df_freqs)
+               for j, a in enumerate(cfg.df_amplitudes_um)]
+    df: dict = {}
     _sweep_batch(loop, cfg, plan, n_window, n_settle, sweep, prog, 'sweep < '
-                 f'{cfg.min_periods / SHORT_WINDOW_S:g} Hz + spectra', extra=extra, pes=pes)
+                 f'{cfg.min_periods / SHORT_WINDOW_S:g} Hz + spectra + DF', extra=extra,
+                 pes=pes, opts=opts, resolve=resolve, df_plan=df_plan, df=df)
 
     # --- batch 2 (short): high sweep frequencies ----------------------------------------------
     plan = [(c, f, 1000 + i) for c in names for i, f in enumerate(short_f)]
     if plan:
-        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, high frequencies')
+        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, high frequencies',
+                     opts=opts, resolve=resolve)
 
     # --- batch 3 (short): refinement around the maxima -----------------------------------------
     curves: dict = {'f_er': {}, 'er_db': {}}
@@ -316,7 +435,8 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
             lo, hi = f_c[max(i - 1, 0)], f_c[min(i + 1, len(f_c) - 1)]
             fr.extend(np.geomspace(lo, hi, cfg.refine + 2)[1:-1])
             plan.extend((c, f, 2000 + j) for j, f in enumerate(fr))
-        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, peak refinement')
+        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, peak refinement',
+                     opts=opts, resolve=resolve)
         collect()
 
     # --- batch 3: averaged steps --------------------------------------------------------------
@@ -328,9 +448,10 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
     dem = np.zeros((len(st_cfg), n_c))
     dem[:, n_pre:] = cfg.step_amplitude_um
     prog.start(f'{loop}: step responses ({len(st_cfg)} runs)')
-    out = batched_runs(loop, st_cfg, st_seed, dem, record=('y',), progress=prog,
-                       pivot_scaling=cfg.pivot_scaling)
+    out = batched_runs(loop, [resolve(c) for c in st_cfg], st_seed, dem,
+                       record=('y', 'weights'), progress=prog, **opts)
     y_steps = out['y']
+    w_steps = out['weights']
     del out
 
     # --- figures of merit ---------------------------------------------------------------------
@@ -354,11 +475,28 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
         curves['f_spec'] = fs
         curves['amp'][c] = a
         curves['psd'][c] = p
-        ys = y_steps[[i for i, n in enumerate(st_cfg) if n == c]]
+        dsa_rows = {}
+        for span, lines in dsa:
+            f_d, a_d = dsa_spectrum(x, ts, span, lines)
+            key = f'{span:g}Hz/{lines}'
+            curves.setdefault('dsa', {}).setdefault(key, {})[c] = (f_d, a_d)
+            lf, lv = line_at(f_d, a_d, 30.0)
+            dsa_rows[key] = {'resolution_hz': span / lines, 'line_hz': lf,
+                             'db': 20.0 * math.log10(lv)}
+        rows_idx = [i for i, n in enumerate(st_cfg) if n == c]
+        ys = y_steps[rows_idx]
         av = step_average(ys)
         curves['steps'][c] = av
         t = np.arange(n_c) * ts
         sm = step_metrics(t, av['mean'], cfg.step_amplitude_um, n_pre * ts)
+        active = resolve(c)
+        if active is not None:
+            wm = w_steps[rows_idx][:, :, :active.n_nodes].mean(axis=0)
+            curves.setdefault('weights', {})[c] = wm
+            t_ad = _adaptation(t[n_pre:], wm[n_pre:], cfg.adapt_band)
+            t_ad0 = _adaptation(t[:n_pre], wm[:n_pre], cfg.adapt_band)
+        else:
+            t_ad = t_ad0 = float('nan')
         row = {
             'label': label,
             'er_peak_db': pk, 'er_peak_hz': fpk,
@@ -372,12 +510,31 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
             'step_overshoot': sm['overshoot'],
             'step_settling_time_s': sm['settling_time_s'],
             'step_envelope_width_um': float(np.mean(av['hi'][n_pre:] - av['lo'][n_pre:])),
+            'adaptation_time_ms': t_ad,
+            'adaptation_time_from_rest_ms': t_ad0,
+            'dsa_30hz': dsa_rows,
+            'df_er_db': {f'{f:.1f}Hz': {f'{amp:g}um': df[(c, f, amp)]
+                                         for amp in cfg.df_amplitudes_um} for f in df_freqs},
         }
         for fp in SPECTRUM_POINTS_HZ:
             if fp < nyq:
-                row[f'fft_{fp:g}hz_db'] = 20.0 * math.log10(value_at(fs, a, fp))
+                if dsa:  # the analyser's line nearest fp, first setting
+                    f_d, a_d = curves['dsa'][f'{dsa[0][0]:g}Hz/{dsa[0][1]}'][c]
+                    row[f'fft_{fp:g}hz_db'] = 20.0 * math.log10(line_at(f_d, a_d, fp)[1])
+                else:
+                    row[f'fft_{fp:g}hz_db'] = 20.0 * math.log10(value_at(fs, a, fp))
                 row[f'psd_{fp:g}hz_db'] = 10.0 * math.log10(value_at(fs, p, fp))
         summary_cfg[c] = row
+    # error-based adaptation: the mean error within band x the linear loop's steady error
+    e_end = {c: curves['steps'][c]['mean'][-max(1, round(0.002 / ts)):].mean()
+             - cfg.step_amplitude_um for c in names}
+    lin_ss = abs(e_end[names[0]])
+    t_post = (np.arange(n_c) - n_pre)[n_pre:] * ts
+    for c in names:
+        dev = curves['steps'][c]['mean'][n_pre:] - cfg.step_amplitude_um - e_end[c]
+        summary_cfg[c]['adaptation_time_error_ms'] = (
+            1e3 * settle_time(t_post, dev, cfg.adapt_band * lin_ss)
+            if c != names[0] and lin_ss > 0.0 else float('nan'))
     lin = summary_cfg[names[0]]
     for c in names:
         row = summary_cfg[c]
@@ -401,6 +558,11 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None) -> d
         'sweep_points': {c: len(curves['f_er'][c]) for c in names},
         'samples_per_long_run': n_settle + n_window,
         'step_runs': len(st_cfg), 'samples_per_step_run': n_c,
+        'reading': (reading if reading is not None else DEFAULT_READING)
+        if loop == 'section6' else None,
+        'options': {k: v for k, v in opts.items()},
+        'df_frequencies_hz': list(df_freqs),
+        'dsa_settings': [list(x) for x in dsa],
     }
     return {'summary': summary, 'curves': curves}
 
@@ -480,27 +642,36 @@ def run_sensitivity(cfg: StudyConfig, progress: Progress | None = None,
 
 
 def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
-    """Run every loop of ``cfg``.
+    """Run every loop of ``cfg``; the Section 6 loop once per reading of ``cfg.readings``.
 
     Returns
     -------
     dict
-        ``summary`` ({'config', 'loops': {loop: summary}, 'runtime_s'}) and ``curves``
-        ({loop: curves}).
+        ``summary`` ({'config', 'loops': {loop: summary}, 'readings': {reading: section6
+        summary}, 'runtime_s', ...}) and ``curves`` ({loop: curves}, {'readings': ...}).
+        ``loops['section6']`` is the summary under the first (default) reading.
     """
     t0 = time.perf_counter()
-    loops, curves, times = {}, {}, {}
+    loops, curves, times, readings, rcurves = {}, {}, {}, {}, {}
     for loop in cfg.loops:
-        t1 = time.perf_counter()
-        res = run_loop(loop, cfg, progress)
-        loops[loop], curves[loop] = res['summary'], res['curves']
-        times[loop] = time.perf_counter() - t1
+        todo = cfg.readings if loop == 'section6' else (None,)
+        for reading in todo:
+            t1 = time.perf_counter()
+            res = run_loop(loop, cfg, progress, reading)
+            key = loop if reading is None else f'{loop}:{reading}'
+            times[key] = time.perf_counter() - t1
+            if reading is not None:
+                readings[reading], rcurves[reading] = res['summary'], res['curves']
+            if loop not in loops:
+                loops[loop], curves[loop] = res['summary'], res['curves']
     if cfg.sensitivity and 'section6' in cfg.loops:
         t1 = time.perf_counter()
         sens = run_sensitivity(cfg, progress)
         times['sensitivity'] = time.perf_counter() - t1
     else:
         sens = None
-    summary = {'config': asdict(cfg), 'loops': loops, 'runtime_s': time.perf_counter() - t0,
-               'runtime_per_loop_s': times, 'sensitivity': sens}
+    curves['readings'] = rcurves
+    summary = {'config': asdict(cfg), 'loops': loops, 'readings': readings,
+               'runtime_s': time.perf_counter() - t0, 'runtime_per_loop_s': times,
+               'sensitivity': sens}
     return {'summary': summary, 'curves': curves}
