@@ -655,9 +655,14 @@ def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
     loops, curves, times, readings, rcurves = {}, {}, {}, {}, {}
     for loop in cfg.loops:
         todo = cfg.readings if loop == 'section6' else (None,)
-        for reading in todo:
+        for j, reading in enumerate(todo):
             t1 = time.perf_counter()
-            res = run_loop(loop, cfg, progress, reading)
+            # The readings after the default one with a quarter of the step runs and half the
+            # spectrum realisations (the sweep is the same): the study stays inside 2 minutes.
+            rcfg = cfg if j == 0 else dataclasses.replace(
+                cfg, step_runs=max(1, cfg.step_runs // 4),
+                spectrum_seeds=max(1, cfg.spectrum_seeds // 2))
+            res = run_loop(loop, rcfg, progress, reading)
             key = loop if reading is None else f'{loop}:{reading}'
             times[key] = time.perf_counter() - t1
             if reading is not None:
