@@ -637,20 +637,6 @@ class SpinStandPlant:
         return self._rro
 
     @property
-    def torque_um_s2(self, k: int) -> float:
-        """Torque disturbance of sample k as acceleration: windage w(k) (next draw) + track
-        bias + drift(t_k), um/s^2."""
-        w = self.windage_um_s2()
-        if self._bias != 0.0:
-            w = w + self._bias
-        if self._drift_a != 0.0:
-            t = k * self.params.ts_s
-            dr = 0.0
-            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
-                dr += math.sin(om * t + ph)
-            w = w + self._drift_a * dr
-        return w
-
     def noise_um(self) -> float:
         """Measurement noise n(k), um."""
         return self._noise
