@@ -24,6 +24,7 @@ class). Units: um, s, V, um/s^2.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -70,14 +71,47 @@ def _t_e_vec(law: PivotLaw, y, ku):
 # Plants
 # --------------------------------------------------------------------------------------------
 
+_LAW_COEFFICIENTS = ('kb_um_s2', 'cb_per_um', 'cyu_um_s2_per_um_v', 'syu_um_s2_per_um_v',
+                     'cvv_per_um', 'fc_um_s2', 'cd_per_s', 's0_um_s2')
+
+
+class _LawVec:
+    """The coefficients of one :class:`PivotLaw` per run: a float where every run shares it,
+    else an array of shape (n_runs,). Same attribute names, so :func:`_acc_vec` takes either.
+    """
+
+    def __init__(self, laws: Sequence[PivotLaw]) -> None:
+        self.bias, self.friction = laws[0].bias, laws[0].friction
+        for name in _LAW_COEFFICIENTS:
+            vals = [getattr(law, name) for law in laws]
+            setattr(self, name, vals[0] if all(v == vals[0] for v in vals)
+                    else np.array(vals))
+
+
+def _shared_or_array(values: Sequence[float]):
+    """values[0] if all equal, else an array (the arithmetic per element is the same)."""
+    return values[0] if all(v == values[0] for v in values) else np.array(values, dtype=float)
+
+
+_DISK_FIELDS = tuple(f.name for f in dataclasses.fields(SpinStandParams)
+                     if f.name not in ('gain_um_s2_per_v', 'disturbance', 'substeps'))
+
+
+def _disk_key(p: SpinStandParams) -> tuple:
+    """What :class:`SpinDisk` draws from: every field but the integration's, and K only
+    through the torque scale."""
+    return tuple(getattr(p, f) for f in _DISK_FIELDS) + (p.torque_scale,)
+
+
 class BatchSpinStand:
     """Vectorised :class:`~hdd_plant.spinstand.SpinStandPlant` for runs of one structure.
 
     Parameters
     ----------
     params : sequence of SpinStandParams, length n_runs
-        One per run. All must share ts_s, substeps, disturbance, gain and delay (the plant
-        structure); seeds, disturbance switches and amplitudes may differ.
+        One per run. All must share ts_s, substeps, disturbance, pivot scaling and delay (the
+        structure of the integration); seeds, disturbance switches, amplitudes, the
+        measurement and the gain K (with the law coefficients that scale with it) may differ.
     n_steps : int
         Samples the runs will be advanced (the disturbance sequences are drawn up front).
     """
@@ -87,8 +121,7 @@ class BatchSpinStand:
         if not params:
             raise ValueError('need at least one run')
         p0 = params[0]
-        shared = ('ts_s', 'substeps', 'disturbance', 'pivot_scaling', 'gain_um_s2_per_v',
-                  'delay_s')
+        shared = ('ts_s', 'substeps', 'disturbance', 'pivot_scaling', 'delay_s')
         for p in params[1:]:
             for name in shared:
                 if getattr(p, name) != getattr(p0, name):
@@ -98,33 +131,48 @@ class BatchSpinStand:
         self.n_runs = len(params)
         self.n_steps = int(n_steps)
         self.ts_s = p0.ts_s
-        self._kg = p0.gain_um_s2_per_v
-        self._law = peng_law(p0.disturbance, p0.gain_um_s2_per_v, p0.pivot_scaling)
+        self._kg = _shared_or_array([p.gain_um_s2_per_v for p in params])
+        laws = {}
+        for p in params:
+            g = p.gain_um_s2_per_v
+            if g not in laws:
+                laws[g] = peng_law(p0.disturbance, g, p0.pivot_scaling)
+        self._law = _LawVec([laws[p.gain_um_s2_per_v] for p in params])
         self._n1, self._h1, self._n2, self._h2 = p0.pieces
         pieces = (self._h1,) * self._n1 + (self._h2,) * self._n2
         self._mat_t = np.ascontiguousarray(flex_matrix(SPINSTAND_SECTIONS, pieces).T)
         self._nx = self._mat_t.shape[1] - 1
         self._m = self._n1 + self._n2
         self._delay = p0.delay_s
-        self._rro = np.zeros((self.n_runs, self.n_steps + 1))
-        self._wind = np.zeros((self.n_runs, self.n_steps))
-        self._noise = np.zeros((self.n_runs, self.n_steps + 1))
+        # Sample-major (n_steps + 1, n_runs): a sample's row is contiguous. One draw of
+        # n_steps + 1 samples per run: its first n_steps torque values are those of a draw of
+        # n_steps (the streams are sequential), so this equals SpinStandPlant's sequence.
+        # Runs that differ only in K (readings of the input unit, 'torque' scaling) or not at
+        # all (configurations meeting the same realisation) share one draw.
+        n = self.n_steps + 1
+        draws: dict[tuple, int] = {}
+        idx = np.empty(self.n_runs, dtype=int)
         for i, p in enumerate(params):
-            disk = SpinDisk(p)
-            r, _, n = disk.sequences(self.n_steps + 1)
-            disk.reset()
-            _, w, _ = disk.sequences(self.n_steps)
-            self._rro[i], self._wind[i], self._noise[i] = r, w, n
+            idx[i] = draws.setdefault(_disk_key(p), len(draws))
+        seqs = np.empty((3, n, len(draws)))
+        done = set()
+        for i, p in enumerate(params):
+            j = int(idx[i])
+            if j not in done:
+                done.add(j)
+                seqs[0, :, j], seqs[1, :, j], seqs[2, :, j] = SpinDisk(p).sequences(n)
+        self._rro, self._wind, self._noise = (np.ascontiguousarray(q[:, idx]) for q in seqs)
         self.reset()
 
     def reset(self) -> None:
         """Every run at rest at the origin (stuck with friction), sample index 0."""
         n = self.n_runs
+        law = self._law
         self.y_pivot = np.zeros(n)
         self.v_pivot = np.zeros(n)
         self.s = np.ones(n)
-        self.stuck = np.full(n, self._law.friction)
-        self.t_s = np.full(n, self._law.static_threshold(0.0, 0.0))
+        self.stuck = np.full(n, law.friction)
+        self.t_s = np.zeros(n) + (law.syu_um_s2_per_um_v * abs(0.0 * 0.0) + law.s0_um_s2)
         self._z = np.zeros((n, self._nx + 2 * (self._m + 1)))
         self._u_prev = np.zeros(n)
         self.head = np.zeros(n)
@@ -136,7 +184,7 @@ class BatchSpinStand:
     def y_um(self) -> np.ndarray:
         """Measured y(k) of every run, shape (n_runs,), um."""
         k = self.k
-        return self.head + self._rro[:, k] + self._noise[:, k]
+        return self.head + self._rro[k] + self._noise[k]
 
     def _interval(self, u, ku, n, h, i0) -> None:
         law = self._law
@@ -156,6 +204,7 @@ class BatchSpinStand:
             return
         cyu = law.cyu_um_s2_per_um_v * u
         fc = law.fc_um_s2
+        syu, s0 = law.syu_um_s2_per_um_v, law.s0_um_s2
         if stuck.any():
             te = _t_e_vec(law, y, ku)
             ate = np.abs(te)
@@ -163,24 +212,31 @@ class BatchSpinStand:
             unstick = brk & (ate - (np.abs(cyu * y) + fc) > 0.0)
             restick = brk & ~unstick
             s = np.where(unstick, _sign(te), s)
-            t_s = np.where(restick, law.syu_um_s2_per_um_v * np.abs(u * y) + law.s0_um_s2, t_s)
+            t_s = np.where(restick, syu * np.abs(u * y) + s0, t_s)
             stuck = stuck & ~unstick
             at_rest = ~self.stuck & (v == 0.0)
         else:
             at_rest = v == 0.0
         if at_rest.any():
             te = _t_e_vec(law, y, ku)
-            tsn = law.syu_um_s2_per_um_v * np.abs(u * y) + law.s0_um_s2
+            tsn = syu * np.abs(u * y) + s0
             stk = at_rest & (np.abs(te) <= tsn)
             t_s = np.where(stk, tsn, t_s)
             s = np.where(at_rest & ~stk, _sign(te), s)
             stuck = stuck | stk
+        any_stuck = bool(stuck.any())
         for i in range(i0 + 1, i0 + n + 1):
-            mov = ~stuck
             a0 = _acc_vec(law, y, v, ku, cyu, s)
             a = _acc_vec(law, y + hh * v, v + hh * a0, ku, cyu, s)
             v1 = v + h * a
             fwd = v1 * s > 0.0
+            if not any_stuck and fwd.all():  # every run slides on: no masks needed
+                y = y + h * (v + 0.5 * h * a)
+                v = v1
+                z[:, nx + i] = y
+                z[:, nx + m1 + i] = v
+                continue
+            mov = ~stuck
             ok = mov & fwd
             ev = mov & ~fwd
             y_new = np.where(ok, y + h * (v + 0.5 * h * a), y)
@@ -190,7 +246,7 @@ class BatchSpinStand:
                     t = np.where(a != 0.0, -v / a, 0.0)
                 ye = y + t * (v + 0.5 * t * a)
                 te = _t_e_vec(law, ye, ku)
-                tsn = law.syu_um_s2_per_um_v * np.abs(u * ye) + law.s0_um_s2
+                tsn = syu * np.abs(u * ye) + s0
                 stk = np.abs(te) <= tsn
                 s_e = _sign(te)
                 r = h - t
@@ -200,6 +256,7 @@ class BatchSpinStand:
                 s = np.where(ev & ~stk, s_e, s)
                 t_s = np.where(ev & stk, tsn, t_s)
                 stuck = stuck | (ev & stk)
+                any_stuck = bool(stuck.any())
                 self.zeros += int(np.count_nonzero(ev))
             y, v = y_new, v_new
             z[:, nx + i] = y
@@ -211,7 +268,7 @@ class BatchSpinStand:
         if self.k >= self.n_steps:
             raise IndexError(f'all {self.n_steps} drawn samples are used')
         u = np.asarray(u_v, dtype=float)
-        w = self._wind[:, self.k]
+        w = self._wind[self.k]
         kg = self._kg
         v_start = self.v_pivot
         nx, m1 = self._nx, self._m + 1
@@ -293,16 +350,25 @@ class BatchSos:
 
     Parameters
     ----------
-    controller : SosController
-        The controller whose sections every run uses.
+    controller : SosController or sequence of SosController
+        The controller whose sections every run uses, or one per run (length n_runs, all with
+        the same number of sections; a coefficient the runs share stays a float).
     n_runs : int
         Number of runs.
     """
 
-    def __init__(self, controller: SosController, n_runs: int) -> None:
-        sos = controller.sos
-        self._coef = [tuple(float(c) for c in (r[0], r[1], r[2], r[4], r[5])) for r in sos]
+    def __init__(self, controller: SosController | Sequence[SosController],
+                 n_runs: int) -> None:
         self.n_runs = int(n_runs)
+        ctrls = [controller] if isinstance(controller, SosController) else list(controller)
+        if len(ctrls) not in (1, self.n_runs):
+            raise ValueError(f'need one controller or {self.n_runs}, got {len(ctrls)}')
+        rows = [[tuple(float(c) for c in (r[0], r[1], r[2], r[4], r[5])) for r in c.sos]
+                for c in ctrls]
+        if len({len(r) for r in rows}) != 1:
+            raise ValueError('all controllers must have the same number of sections')
+        self._coef = [tuple(_shared_or_array([r[j][i] for r in rows]) for i in range(5))
+                      for j in range(len(rows[0]))]
         self.reset()
 
     def reset(self) -> None:
@@ -358,11 +424,29 @@ class BatchPid:
         return u
 
 
+class _RbfGroup:
+    """The runs of a :class:`BatchRbf` whose add-on has ``m`` nodes (no padding)."""
+
+    def __init__(self, rows: list[int], configs: list[RbfConfig], m: int) -> None:
+        self.rows = np.array(rows, dtype=int)
+        self.m = m
+        self.cy = np.array([c.centers_y_um for c in configs])
+        self.cdy = np.array([c.centers_dy_um for c in configs])
+        self.sy2 = np.array([[w * w for w in c.widths_y_um] for c in configs])
+        self.sdy2 = np.array([[w * w for w in c.widths_dy_um] for c in configs])
+        self.gamma = np.array([c.gamma for c in configs])
+        self.decay_col = np.array([1.0 - c.sigma for c in configs])[:, None]
+        self.sign = np.array([1.0 if c.law == 'descent' else -1.0 for c in configs])
+        self.w = np.zeros((len(rows), m))
+        self.w_out = self.w
+
+
 class BatchRbf:
     """Vectorised :class:`~hdd_nn.rbf.RbfCompensator`, one configuration (or none) per run.
 
-    Node sets are padded to the largest one with inert nodes (Gamma = 0, w = 0), which add
-    exactly 0.0 to f_hat; a run without add-on is all inert nodes.
+    Runs are grouped by node count and each group is evaluated on its own nodes (a run
+    without add-on is in no group: u_NL = f_hat = 0). ``w`` and ``w_out`` are padded to the
+    largest node set with zeros.
 
     Parameters
     ----------
@@ -372,52 +456,59 @@ class BatchRbf:
     def __init__(self, configs: Sequence[RbfConfig | None]) -> None:
         configs = list(configs)
         self.n_runs = len(configs)
-        nl = max([c.n_nodes for c in configs if c is not None], default=1)
-        self.n_nodes = nl
-        shape = (self.n_runs, nl)
-        self._cy, self._cdy = np.zeros(shape), np.zeros(shape)
-        self._sy2, self._sdy2 = np.ones(shape), np.ones(shape)
-        self._gamma = np.zeros(shape)
-        self._decay = np.ones(self.n_runs)
-        self._sign = np.ones(self.n_runs)
-        self.n_active = np.zeros(self.n_runs, dtype=int)
+        self.n_nodes = max([c.n_nodes for c in configs if c is not None], default=1)
+        self.n_active = np.array([0 if c is None else c.n_nodes for c in configs], dtype=int)
+        by_m: dict[int, list[int]] = {}
         for i, c in enumerate(configs):
-            if c is None:
-                continue
-            m = c.n_nodes
-            self.n_active[i] = m
-            self._cy[i, :m] = c.centers_y_um
-            self._cdy[i, :m] = c.centers_dy_um
-            self._sy2[i, :m] = [w * w for w in c.widths_y_um]
-            self._sdy2[i, :m] = [w * w for w in c.widths_dy_um]
-            self._gamma[i, :m] = c.gamma
-            self._decay[i] = 1.0 - c.sigma
-            self._sign[i] = 1.0 if c.law == 'descent' else -1.0
-        self._decay_col = self._decay[:, None]
+            if c is not None:
+                by_m.setdefault(c.n_nodes, []).append(i)
+        self._groups = [_RbfGroup(rows, [configs[i] for i in rows], m)
+                        for m, rows in sorted(by_m.items())]
         self.reset()
 
     def reset(self) -> None:
         """w(0) = 0 for every run; y(-1) := y(0) at the next update."""
-        self.w = np.zeros((self.n_runs, self.n_nodes))
-        self.w_out = self.w
+        for g in self._groups:
+            g.w = np.zeros((g.rows.size, g.m))
+            g.w_out = g.w
         self._y_prev = np.zeros(self.n_runs)
         self._primed = False
 
+    def _padded(self, attr: str) -> np.ndarray:
+        out = np.zeros((self.n_runs, self.n_nodes))
+        for g in self._groups:
+            out[g.rows, :g.m] = getattr(g, attr)
+        return out
+
+    @property
+    def w(self) -> np.ndarray:
+        """w(k + 1) of every run after the last update, padded, shape (n_runs, n_nodes)."""
+        return self._padded('w')
+
+    @property
+    def w_out(self) -> np.ndarray:
+        """w(k) that produced the last u_NL(k), padded, shape (n_runs, n_nodes)."""
+        return self._padded('w_out')
+
     def update(self, y_um: np.ndarray, d_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(u_NL(k), f_hat(k)) of every run, V."""
-        e = y_um - d_um
-        dy = y_um - self._y_prev if self._primed else np.zeros_like(y_um)
-        ge = self._sign * e
-        a = e[:, None] - self._cy
-        b = dy[:, None] - self._cdy
-        s = np.exp(-(a * a) / self._sy2) * np.exp(-(b * b) / self._sdy2)
-        ws = self.w * s
+        e_all = y_um - d_um
+        dy_all = y_um - self._y_prev if self._primed else np.zeros_like(y_um)
         f_hat = np.zeros(self.n_runs)
-        for j in range(self.n_nodes):  # node order of the scalar sum
-            f_hat = f_hat + ws[:, j]
-        w_new = self._decay_col * self.w + (self._gamma * s) * ge[:, None]
-        self.w_out = self.w
-        self.w = w_new
+        for g in self._groups:
+            e, dy = e_all[g.rows], dy_all[g.rows]
+            ge = g.sign * e
+            a = e[:, None] - g.cy
+            b = dy[:, None] - g.cdy
+            s = np.exp(-(a * a) / g.sy2) * np.exp(-(b * b) / g.sdy2)
+            ws = g.w * s
+            fh = np.zeros(g.rows.size)
+            for j in range(g.m):  # node order of the scalar sum
+                fh = fh + ws[:, j]
+            f_hat[g.rows] = fh
+            w_new = g.decay_col * g.w + (g.gamma * s) * ge[:, None]
+            g.w_out = g.w
+            g.w = w_new
         self._y_prev = y_um
         self._primed = True
         return -f_hat, f_hat
@@ -433,6 +524,7 @@ RECORDABLE = ('y', 'd', 'u_linear', 'u_nn', 'f_hat', 'f_true', 'pivot', 'head', 
 def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
               record: Sequence[str] = ('y', 'd'), y_add_um: np.ndarray | None = None,
               u_add_v: np.ndarray | None = None,
+              weight_groups: Sequence[int] | None = None,
               progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
     """Advance every run of a batch through ``demand_um.shape[1]`` samples, in the loop order.
 
@@ -451,6 +543,10 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
     y_add_um, u_add_v : ndarray, shape (n_runs, n_steps), optional
         Added to the measured y (um) and to the applied input (V) outside the plant (the
         Section 5 loop's run-out, noise and windage; the spin stand has them inside).
+    weight_groups : sequence of int, length n_runs, optional
+        Group index (0, 1, ...; -1: none) of every run: 'weights_mean' is then returned, the
+        mean over each group's runs of w(k) (shape (n_groups, n_steps, n_nodes)), without
+        holding every run's weights (averaged step responses of many runs).
     progress : callable, optional
         Called as ``progress(k, n_steps)`` every few hundred samples.
 
@@ -465,11 +561,26 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
     n_runs, n_steps = demand_um.shape
     if plant.n_runs != n_runs:
         raise ValueError(f'plant has {plant.n_runs} runs, demand {n_runs}')
-    if 'weights' in record and nn is None:
+    if ('weights' in record or weight_groups is not None) and nn is None:
         raise ValueError('cannot record weights without an add-on')
     out = {r: np.empty((n_runs, n_steps)) for r in record if r != 'weights'}
     if 'weights' in record:
         out['weights'] = np.empty((n_runs, n_steps, nn.n_nodes))
+    if weight_groups is not None:
+        gid = np.asarray(weight_groups, dtype=int)
+        if gid.shape != (n_runs,) or gid.min(initial=0) < -1:
+            raise ValueError(f'weight_groups must give a group >= -1 for each of {n_runs} runs')
+        n_groups = int(gid.max(initial=-1)) + 1
+        order = np.argsort(gid, kind='stable')
+        gs = gid[order]
+        keep = order[gs >= 0]
+        starts = np.searchsorted(gs[gs >= 0], np.arange(n_groups))
+        counts = np.bincount(gid[gid >= 0], minlength=n_groups).astype(float)
+        if np.any(counts == 0.0):
+            raise ValueError('weight_groups: every group 0 .. max must have a run')
+        w_mean = np.empty((n_groups, n_steps, nn.n_nodes))
+        out['weights_mean'] = w_mean
+        contiguous = bool(np.array_equal(keep, np.arange(keep.size)))
     zero = np.zeros(n_runs)
     rec = {r: out[r] for r in record}
     every = max(1, n_steps // 200)
@@ -501,6 +612,9 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
             rec['pivot'][:, k] = plant.y_pivot
         if 'weights' in rec:
             rec['weights'][:, k, :] = nn.w_out
+        if weight_groups is not None:
+            wk = nn.w_out[:keep.size] if contiguous else nn.w_out[keep]
+            w_mean[:, k, :] = np.add.reduceat(wk, starts, axis=0) / counts[:, None]
         if 'head' in rec:
             rec['head'][:, k] = getattr(plant, 'head', plant.y_um)
         plant.step(u)

@@ -40,6 +40,8 @@ from hdd_nn.rbf import (
 from hdd_plant.flex import GR_SECTIONS
 from hdd_plant.model import GAIN_UM_S2_PER_V, PlantParams, VcmPlant
 from hdd_plant.spinstand import (
+    SPINSTAND_DELAY_S,
+    SPINSTAND_GAIN_UM_S2_PER_V,
     SPINSTAND_SECTIONS,
     SPINSTAND_TS_S,
     SpinDisk,
@@ -174,9 +176,9 @@ class LoopSpec:
                                noise=noise, disturbance=disturbance,
                                pivot_scaling=pivot_scaling, measurement=measurement,
                                track_bias=track_bias, drift=drift,
-                               gain_um_s2_per_v=SpinStandParams().gain_um_s2_per_v
+                               gain_um_s2_per_v=SPINSTAND_GAIN_UM_S2_PER_V
                                * sensor_um_per_unit,
-                               delay_s=SpinStandParams().delay_s if self.name == 'section6'
+                               delay_s=SPINSTAND_DELAY_S if self.name == 'section6'
                                else 0.0)
 
 
@@ -274,8 +276,10 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
                  seeds: Sequence[int], demand_um: np.ndarray, *,
                  record: Sequence[str] = ('y', 'd'), disturbance: str = 'full',
                  rro: bool = True, windage: bool = True, noise: bool = True,
-                 pivot_scaling: str = 'torque', sensor_um_per_unit: float = 1.0,
+                 pivot_scaling: str = 'torque',
+                 sensor_um_per_unit: float | Sequence[float] = 1.0,
                  measurement: str = 'pes', track_bias: bool = False, drift: bool = False,
+                 weight_groups: Sequence[int] | None = None,
                  progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
     """Many runs of one loop at once with the batched engine.
 
@@ -298,12 +302,16 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     pivot_scaling : str
         Bias/friction scaling of the spin stand ('torque' or 'volt', see
         :func:`hdd_plant.spinstand.peng_law`; the Section 5 loop is Peng's plant itself).
-    sensor_um_per_unit : float
-        Reading of the Section 6 controller's input unit (:meth:`LoopSpec.controller`).
+    sensor_um_per_unit : float or sequence of float (length n_runs)
+        Reading of the Section 6 controller's input unit (:meth:`LoopSpec.controller`), for
+        all runs or per run (runs of several readings in one batch).
     measurement : str
         'pes' or 'ldv' (:data:`hdd_plant.spinstand.MEASUREMENTS`; Section 5 loop: 'pes' only).
     track_bias, drift : bool
         Quasi-static track bias and low-frequency torque drift (Section 6 loop only).
+    weight_groups : sequence of int, optional
+        Per-run group for the group-mean weights 'weights_mean' (see
+        :func:`hdd_sim.spinstand.engine.run_batch`).
     progress : callable, optional
         ``progress(k, n_steps)``.
 
@@ -318,17 +326,24 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
                          f'{len(seeds)}')
     cfgs = [nn_config(c) if isinstance(c, str) else c for c in configs]
     nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
+    units = ([float(sensor_um_per_unit)] * n_runs
+             if isinstance(sensor_um_per_unit, (int, float)) else
+             [float(x) for x in sensor_um_per_unit])
+    if len(units) != n_runs:
+        raise ValueError(f'need {n_runs} sensor_um_per_unit values, got {len(units)}')
     dparams = [spec.disk_params(int(s), rro=rro, windage=windage, noise=noise,
                                 disturbance=disturbance, pivot_scaling=pivot_scaling,
-                                sensor_um_per_unit=sensor_um_per_unit,
+                                sensor_um_per_unit=su,
                                 measurement=measurement, track_bias=track_bias, drift=drift)
-               for s in seeds]
+               for s, su in zip(seeds, units, strict=True)]
     if loop != 'section6' and (measurement != 'pes' or track_bias or drift):
         raise ValueError('measurement, track_bias and drift apply to the section6 loop only')
     y_add = u_add = None
     if loop == 'section6':
         plant = BatchSpinStand(dparams, n_steps)
-        ctrl = BatchSos(spec.controller(sensor_um_per_unit), n_runs)
+        by_unit = {su: spec.controller(su) for su in dict.fromkeys(units)}
+        ctrl = BatchSos(by_unit[units[0]] if len(by_unit) == 1
+                        else [by_unit[su] for su in units], n_runs)
     else:
         plant = BatchPeng(PlantParams(ts_s=spec.ts_s, disturbance=disturbance), n_runs)
         ctrl = BatchPid(spec.controller(), n_runs)
@@ -341,4 +356,4 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
                 y_add[i] = r + nz
                 u_add[i] = w / GAIN_UM_S2_PER_V
     return run_batch(plant, ctrl, nn, demand_um, record=record, y_add_um=y_add,
-                     u_add_v=u_add, progress=progress)
+                     u_add_v=u_add, weight_groups=weight_groups, progress=progress)
