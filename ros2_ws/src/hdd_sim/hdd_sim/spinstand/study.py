@@ -16,8 +16,10 @@ configuration meets the same disturbance realisations (paired comparison).
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
+import multiprocessing
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
@@ -128,6 +130,9 @@ class StudyConfig:
     adapt_band : float
         Fraction of the total change of the mean weights (and of the linear loop's steady
         error) that ends adaptation.
+    processes : int
+        1: the loops one after the other; 2 (default): the Section 5 loop in a second process
+        while the Section 6 loop runs (the results are the same).
     """
 
     loops: tuple[str, ...] = ('section6', 'section5')
@@ -155,6 +160,7 @@ class StudyConfig:
     dsa: tuple[tuple[float, int], ...] = ((3200.0, 400), (12800.0, 400), (6400.0, 400))
     df_amplitudes_um: tuple[float, ...] = (0.1, 0.2, 0.5)
     adapt_band: float = 0.1
+    processes: int = 2
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -261,64 +267,6 @@ def _sine(f_hz: np.ndarray, amplitude_um: float, n_steps: int, ts_s: float) -> n
     return amplitude_um * np.sin(2.0 * math.pi * f_hz[:, None] * (k * ts_s))
 
 
-def _sweep_batch(loop: str, cfg: StudyConfig, plan, n_window: int, n_settle: int,
-                 sweep: dict, prog: Progress, label: str, extra=(), pes=None, *,
-                 opts: dict, resolve, df_plan=(), df=None) -> None:
-    """Run sine points ``plan`` [(config, f, seed index)] (and d = 0 runs ``extra``).
-
-    Each sine run is snapped to a whole number of cycles in at most ``n_window`` samples and
-    measured over its last window; |E| of every seed is appended to ``sweep[config]``.
-    ``df_plan`` [(config, f, seed index, amplitude)] are describing-function runs, their error
-    rejection (dB) stored in ``df[(config, f, amplitude)]``. ``opts`` go to
-    :func:`batched_runs`; ``resolve(name)`` gives a configuration's RbfConfig (or None).
-    """
-    ts = LOOPS[loop].ts_s
-    n_steps = n_settle + n_window
-    runs_cfg, runs_seed, runs_f, runs_a, meta = [], [], [], [], []
-    for c, f, i in plan:
-        fs, nw, _ = snap_frequency(f, ts, n_window)
-        for r in range(cfg.sweep_seeds):
-            runs_cfg.append(c)
-            runs_seed.append(cfg.seed + 10_000 * r + i)
-            runs_f.append(fs)
-            runs_a.append(cfg.amplitude_um)
-            meta.append(('er', c, fs, nw, f))
-    for c, f, i, amp in df_plan:
-        fs, nw, _ = snap_frequency(f, ts, n_window)
-        runs_cfg.append(c)
-        runs_seed.append(cfg.seed + 300_000 + i)
-        runs_f.append(fs)
-        runs_a.append(amp)
-        meta.append(('df', c, fs, nw, (f, amp)))
-    for c, j in extra:
-        runs_cfg.append(c)
-        runs_seed.append(cfg.seed + 100_000 + j)
-        runs_f.append(0.0)
-        runs_a.append(0.0)
-        meta.append(('pes', c, 0.0, 0, None))
-    f_runs = np.array(runs_f)
-    dem = np.array(runs_a)[:, None] * _sine(f_runs, 1.0, n_steps, ts)
-    prog.start(f'{loop}: {label} ({len(runs_cfg)} runs)')
-    out = batched_runs(loop, [resolve(c) for c in runs_cfg], runs_seed, dem,
-                       record=('y', 'd'), progress=prog, **opts)
-    e = out['y'] - out['d']
-    per_point: dict[tuple, list] = {}
-    for row, (kind, c, fs, nw, extra_info) in enumerate(meta):
-        if kind == 'er':
-            k0 = n_steps - nw
-            per_point.setdefault((c, fs), []).append(
-                abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))))
-        elif kind == 'df':
-            k0 = n_steps - nw
-            f_nom, amp = extra_info
-            df[(c, f_nom, amp)] = float(error_rejection_db(
-                abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))), amp))
-        else:
-            pes[c].append(e[row, n_settle:])
-    for (c, fs), mags in per_point.items():
-        sweep[c].append((fs, mags))
-
-
 def _adaptation(t_s: np.ndarray, w_mean: np.ndarray, band: float) -> float:
     """Adaptation time of mean weights ``w_mean`` (shape (N, m)) after ``t_s[0]``, ms.
 
@@ -354,6 +302,160 @@ def loop_options(loop: str, cfg: StudyConfig, reading: str | None) -> tuple[dict
              'drift': cfg.drift}, resolve)
 
 
+class _Batch:
+    """Runs of one length gathered from every reading of a loop, advanced in one engine call.
+
+    Each run carries a tag (its owner's bookkeeping), its add-on, seed, input unit and demand:
+    a sine ``amp sin(2 pi f t)`` (f = 0, amp = 0: d = 0) or a step of ``amp`` at sample
+    ``step_at``. A run of n samples placed in a longer batch is the same run followed by more
+    samples (the loop is causal), so runs of different lengths share a batch.
+    """
+
+    def __init__(self) -> None:
+        self.tags: list = []
+        self.rbf: list = []
+        self.seeds: list[int] = []
+        self.units: list[float] = []
+        self.f: list[float] = []
+        self.amp: list[float] = []
+        self.step_at: list[int] = []
+        self.groups: list[int] = []
+
+    def add(self, tag, rbf, seed: int, unit: float, *, f: float = 0.0, amp: float = 0.0,
+            step_at: int = -1, group: int = -1) -> None:
+        self.tags.append(tag)
+        self.rbf.append(rbf)
+        self.seeds.append(int(seed))
+        self.units.append(float(unit))
+        self.f.append(float(f))
+        self.amp.append(float(amp))
+        self.step_at.append(int(step_at))
+        self.groups.append(int(group))
+
+    def run(self, loop: str, n_steps: int, opts: dict, prog: Progress, label: str,
+            record: tuple[str, ...]) -> dict:
+        """Advance every run over ``n_steps`` samples; ``out`` of :func:`batched_runs`."""
+        ts = LOOPS[loop].ts_s
+        step = np.array(self.step_at) >= 0
+        dem = np.array(self.amp)[:, None] * _sine(np.array(self.f), 1.0, n_steps, ts)
+        if step.any():
+            k = np.arange(n_steps)
+            dem[step] = np.where(k[None, :] >= np.array(self.step_at)[step][:, None],
+                                 np.array(self.amp)[step][:, None], 0.0)
+        groups = self.groups if any(g >= 0 for g in self.groups) else None
+        units = self.units if len(set(self.units)) > 1 else self.units[0]
+        if loop != 'section6':
+            units = 1.0
+        prog.start(f'{loop}: {label} ({len(self.tags)} runs)')
+        return batched_runs(loop, self.rbf, self.seeds, dem, record=record, progress=prog,
+                            sensor_um_per_unit=units, weight_groups=groups, **opts)
+
+
+class _Reading:
+    """One reading of a loop: its configuration, resolver and the results gathered for it."""
+
+    def __init__(self, loop: str, cfg: StudyConfig, reading: str | None) -> None:
+        self.loop, self.cfg, self.reading = loop, cfg, reading
+        opts, self.resolve = loop_options(loop, cfg, reading)
+        self.unit = float(opts.pop('sensor_um_per_unit', 1.0))
+        self.opts = opts
+        self.names = LOOPS[loop].configs
+        self.sweep: dict[str, list] = {c: [] for c in self.names}  # (f, |E| per seed)
+        self.band: dict[str, list] = {c: [] for c in self.names}  # the same, dense bands
+        self.pes: dict[str, list] = {c: [] for c in self.names}
+        self.df: dict = {}
+        self.curves: dict = {'f_er': {}, 'er_db': {}}
+
+    def add_sines(self, batch: _Batch, plan, n_window: int, store: str = 'sweep') -> None:
+        """Sine points ``plan`` [(config, f, seed index)], each snapped to whole cycles in at
+        most ``n_window`` samples and measured over its last window; |E| of every seed goes
+        to ``self.<store>`` ('sweep' or 'band')."""
+        ts = LOOPS[self.loop].ts_s
+        for c, f, i in plan:
+            fs, nw, _ = snap_frequency(f, ts, n_window)
+            for r in range(self.cfg.sweep_seeds):
+                batch.add((self, 'er', c, fs, nw, store), self.resolve(c),
+                          self.cfg.seed + 10_000 * r + i, self.unit, f=fs,
+                          amp=self.cfg.amplitude_um)
+
+    def add_df(self, batch: _Batch, df_plan, n_window: int) -> None:
+        """Describing-function runs [(config, f, seed index, amplitude)]."""
+        ts = LOOPS[self.loop].ts_s
+        for c, f, i, amp in df_plan:
+            fs, nw, _ = snap_frequency(f, ts, n_window)
+            batch.add((self, 'df', c, fs, nw, (f, amp)), self.resolve(c),
+                      self.cfg.seed + 300_000 + i, self.unit, f=fs, amp=amp)
+
+    def add_spectra(self, batch: _Batch, n_settle: int) -> None:
+        """The d = 0 runs of the spectra, measured after ``n_settle`` samples."""
+        for c in self.names:
+            for j in range(self.cfg.spectrum_seeds):
+                batch.add((self, 'pes', c, 0.0, n_settle, None), self.resolve(c),
+                          self.cfg.seed + 100_000 + j, self.unit)
+
+    def add_steps(self, batch: _Batch, n_pre: int, group0: int) -> int:
+        """``step_runs`` steps per configuration at sample ``n_pre``; weight groups from
+        ``group0`` (one per configuration with an add-on). Returns the next free group."""
+        g = group0
+        self.step_groups: dict[str, int] = {}
+        for c in self.names:
+            rbf = self.resolve(c)
+            if rbf is not None:
+                self.step_groups[c] = g
+                g += 1
+            for j in range(self.cfg.step_runs):
+                batch.add((self, 'step', c, 0.0, 0, None), rbf, self.cfg.seed + 200_000 + j,
+                          self.unit, amp=self.cfg.step_amplitude_um, step_at=n_pre,
+                          group=self.step_groups.get(c, -1))
+        return g
+
+
+def _collect(batch: _Batch, out: dict, n_steps: int, n_c: int = 0) -> None:
+    """Hand every run's result of ``batch`` to its reading (sweep, DF, spectra, steps)."""
+    e = out['y'] - out['d']
+    per_point: dict[tuple, list] = {}
+    steps: dict[tuple, list] = {}
+    for row, (ctx, kind, c, fs, nw, extra) in enumerate(batch.tags):
+        ts = LOOPS[ctx.loop].ts_s
+        if kind == 'er':
+            k0 = n_steps - nw
+            per_point.setdefault((id(ctx), extra, c, fs), [ctx]).append(
+                abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))))
+        elif kind == 'df':
+            k0 = n_steps - nw
+            f_nom, amp = extra
+            ctx.df[(c, f_nom, amp)] = float(error_rejection_db(
+                abs(complex(first_harmonic(e[row, k0:], fs, ts, k0))), amp))
+        elif kind == 'pes':
+            ctx.pes[c].append(e[row, nw:])
+        else:
+            steps.setdefault((id(ctx), c), [ctx]).append(row)
+    for (_, store, c, fs), (ctx, *mags) in per_point.items():
+        getattr(ctx, store)[c].append((fs, mags))
+    for (_, c), (ctx, *rows) in steps.items():
+        ctx.y_steps = getattr(ctx, 'y_steps', {})
+        ctx.y_steps[c] = out['y'][rows, :n_c]
+        if c in ctx.step_groups:
+            ctx.w_steps = getattr(ctx, 'w_steps', {})
+            rbf = ctx.resolve(c)
+            ctx.w_steps[c] = out['weights_mean'][ctx.step_groups[c], :n_c, :rbf.n_nodes]
+
+
+def _geometry(loop: str, cfg: StudyConfig) -> dict:
+    """Batch lengths and spectrum settings of a loop (equal for every reading of a study)."""
+    ts = LOOPS[loop].ts_s
+    nyq = 0.5 / ts
+    nperseg = round(1.0 / (cfg.spectrum_resolution_hz * ts))
+    dsa = [(a, b) for a, b in cfg.dsa if a < nyq]
+    n_dsa = max([round(b / a / ts) for a, b in dsa], default=0)
+    return {
+        'nyq': nyq, 'f_hi': min(cfg.f_max_hz, 0.8 * nyq), 'n_settle': round(cfg.settle_s / ts),
+        'nperseg': nperseg, 'dsa': dsa,
+        'n_window': max(math.ceil(cfg.min_periods / (cfg.f_min_hz * ts)), 2 * nperseg, n_dsa),
+        'n_short': round(SHORT_WINDOW_S / ts), 'n_pre': round(cfg.step_pre_s / ts),
+        'n_post': round(cfg.step_post_s / ts)}
+
+
 def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
              reading: str | None = None) -> dict:
     """All measurements of one loop (Section 6: under ``reading``, default the default one).
@@ -364,95 +466,140 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
         ``summary`` (JSON-ready numbers: margins and, per configuration, the error rejection,
         spectrum and step figures) and ``curves`` (arrays for the figures).
     """
+    return run_readings(loop, [(reading, cfg)], progress)[0]
+
+
+def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
+                 progress: Progress | None = None) -> list[dict]:
+    """:func:`run_loop` under several readings at once: their runs share the engine calls.
+
+    Parameters
+    ----------
+    loop : str
+        'section6' or 'section5' (one item, reading None).
+    items : list of (reading, StudyConfig)
+        The configurations may differ in run counts (``step_runs``, ``spectrum_seeds``,
+        ``sweep_seeds``) only.
+
+    Returns
+    -------
+    list of dict
+        One :func:`run_loop` result per item, same order.
+    """
     spec = LOOPS[loop]
-    ts = spec.ts_s
     prog = progress if progress is not None else Progress(False)
+    cfg0 = items[0][1]
+    geo = _geometry(loop, cfg0)
+    counts = ('step_runs', 'spectrum_seeds', 'sweep_seeds')
+    for _, c in items[1:]:
+        if dataclasses.replace(c, **{k: getattr(cfg0, k) for k in counts}) != cfg0:
+            raise ValueError('readings of one batch may differ in run counts only')
+    ctxs = [_Reading(loop, c, r) for r, c in items]
+    opts = ctxs[0].opts
     names = spec.configs
-    opts, resolve = loop_options(loop, cfg, reading)
-    nyq = 0.5 / ts
-    f_hi = min(cfg.f_max_hz, 0.8 * nyq)
-    n_settle = round(cfg.settle_s / ts)
-    nperseg = round(1.0 / (cfg.spectrum_resolution_hz * ts))
-    dsa = [(a, b) for a, b in cfg.dsa if a < nyq]
-    n_dsa = max([round(b / a / ts) for a, b in dsa], default=0)
-    n_window = max(math.ceil(cfg.min_periods / (cfg.f_min_hz * ts)), 2 * nperseg, n_dsa)
+    nyq, f_hi, n_settle = geo['nyq'], geo['f_hi'], geo['n_settle']
+    n_window, n_short = geo['n_window'], geo['n_short']
+    n_pre, n_post = geo['n_pre'], geo['n_post']
+    n_c = n_pre + n_post
 
     # --- linear loop: margins, stability, analytic sensitivity -------------------------------
-    mg = margins(spec.loop_response, max(1.0, 0.1 * cfg.f_min_hz), 0.999 * nyq)
+    mg = margins(spec.loop_response, max(1.0, 0.1 * cfg0.f_min_hz), 0.999 * nyq)
     poles = closed_loop_poles(spec.plant_model(), spec.controller())
-
-    # --- batch 1 (long): low sweep frequencies and the d = 0 spectra -------------------------
-    grid = log_grid(cfg.f_min_hz, f_hi, cfg.n_freqs)
-    n_short = round(SHORT_WINDOW_S / ts)
-    long_f = [f for f in grid if cfg.min_periods / f > SHORT_WINDOW_S]
-    short_f = [f for f in grid if cfg.min_periods / f <= SHORT_WINDOW_S]
-    sweep: dict[str, list] = {c: [] for c in names}  # (f, |E| per seed)
-    pes: dict[str, list] = {c: [] for c in names}
-    plan = [(c, f, i) for c in names for i, f in enumerate(long_f)]
-    extra = [(c, j) for c in names for j in range(cfg.spectrum_seeds)]
+    grid = log_grid(cfg0.f_min_hz, f_hi, cfg0.n_freqs)
+    long_f = [f for f in grid if cfg0.min_periods / f > SHORT_WINDOW_S]
+    short_f = [f for f in grid if cfg0.min_periods / f <= SHORT_WINDOW_S]
     # describing-function test: the lowest frequency and the linear loop's resonant peak
-    f_an0 = np.geomspace(cfg.f_min_hz, 0.999 * nyq, 3000)
+    f_an0 = np.geomspace(cfg0.f_min_hz, 0.999 * nyq, 3000)
     s_an0 = np.abs(1.0 / (1.0 + spec.loop_response(f_an0)))
-    df_freqs = (cfg.f_min_hz, float(f_an0[int(np.argmax(s_an0))]))
+    df_freqs = (cfg0.f_min_hz, float(f_an0[int(np.argmax(s_an0))]))
     df_plan = [(c, f, 10 * i + j, a) for c in names for i, f in enumerate(df_freqs)
-               for j, a in enumerate(cfg.df_amplitudes_um)]
-    df: dict = {}
-    _sweep_batch(loop, cfg, plan, n_window, n_settle, sweep, prog, 'sweep < '
-                 f'{cfg.min_periods / SHORT_WINDOW_S:g} Hz + spectra + DF', extra=extra,
-                 pes=pes, opts=opts, resolve=resolve, df_plan=df_plan, df=df)
+               for j, a in enumerate(cfg0.df_amplitudes_um)]
+    # dense bands around the linear loop's resonant maxima (known before any run)
+    f_lin = np.geomspace(cfg0.f_min_hz, f_hi, 4000)
+    s_lin = np.abs(1.0 / (1.0 + spec.loop_response(f_lin)))
+    loc = [i for i in range(1, len(f_lin) - 1)
+           if s_lin[i] >= s_lin[i - 1] and s_lin[i] >= s_lin[i + 1] and s_lin[i] > 1.0]
+    centres = sorted(loc, key=lambda i: -s_lin[i])[:2]
+    band = []
+    for i in centres:
+        band.extend(np.geomspace(0.98 * f_lin[i], 1.02 * f_lin[i], 8 * cfg0.refine + 1))
+    if cfg0.refine == 0:
+        band = []
 
-    # --- batch 2 (short): high sweep frequencies ----------------------------------------------
-    plan = [(c, f, 1000 + i) for c in names for i, f in enumerate(short_f)]
-    if plan:
-        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, high frequencies',
-                     opts=opts, resolve=resolve)
+    # --- batch 1 (long): low sweep frequencies, the d = 0 spectra, the DF test -----------------
+    long_b = _Batch()
+    for ctx in ctxs:
+        ctx.add_sines(long_b, [(c, f, i) for c in names for i, f in enumerate(long_f)],
+                      n_window)
+        ctx.add_df(long_b, df_plan, n_window)
+        ctx.add_spectra(long_b, n_settle)
+    n_long = n_settle + n_window
+    lbl = 'readings x ' if len(ctxs) > 1 else ''
+    out = long_b.run(loop, n_long, opts, prog, f'{lbl}sweep < '
+                     f'{cfg0.min_periods / SHORT_WINDOW_S:g} Hz + spectra + DF',
+                     ('y', 'd'))
+    _collect(long_b, out, n_long)
+    del out
 
-    # --- batch 3 (short): refinement around the maxima -----------------------------------------
-    curves: dict = {'f_er': {}, 'er_db': {}}
+    # --- batch 2 (short): high frequencies, the bands at the maxima, the averaged steps -------
+    short_b = _Batch()
+    group = 0
+    for ctx in ctxs:
+        ctx.add_sines(short_b, [(c, f, 1000 + i) for c in names for i, f in enumerate(short_f)],
+                      n_short)
+        ctx.add_sines(short_b, [(c, f, 2000 + j) for c in names for j, f in enumerate(band)],
+                      n_short, 'band')
+        group = ctx.add_steps(short_b, n_pre, group)
+    n_sh = max(n_settle + n_short, n_c)
+    out = short_b.run(loop, n_sh, opts, prog, f'{lbl}sweep > '
+                      f'{cfg0.min_periods / SHORT_WINDOW_S:g} Hz + steps', ('y', 'd'))
+    _collect(short_b, out, n_sh, n_c)
+    del out
 
-    def collect() -> None:
+    def collect(ctx, band: bool) -> None:
         for c in names:
-            pts = sorted(sweep[c])
+            pts = sorted(ctx.sweep[c]) + (sorted(ctx.band[c]) if band else [])
+            pts = sorted(pts, key=lambda q: q[0])
             f_c = np.array([q[0] for q in pts])
             mag = np.array([math.sqrt(float(np.mean(np.square(q[1])))) for q in pts])
-            curves['f_er'][c] = f_c
-            curves['er_db'][c] = error_rejection_db(mag, cfg.amplitude_um)
+            ctx.curves['f_er'][c] = f_c
+            ctx.curves['er_db'][c] = error_rejection_db(mag, ctx.cfg.amplitude_um)
 
-    collect()
-    if cfg.refine > 0:
-        f_lin = np.geomspace(cfg.f_min_hz, f_hi, 4000)
-        s_lin = np.abs(1.0 / (1.0 + spec.loop_response(f_lin)))
-        loc = [i for i in range(1, len(f_lin) - 1)
-               if s_lin[i] >= s_lin[i - 1] and s_lin[i] >= s_lin[i + 1] and s_lin[i] > 1.0]
-        centres = sorted(loc, key=lambda i: -s_lin[i])[:2]
-        plan = []
-        for c in names:
-            fr = []
-            for i in centres:  # dense band around the linear loop's resonant maxima
-                fr.extend(np.geomspace(0.98 * f_lin[i], 1.02 * f_lin[i], 8 * cfg.refine + 1))
-            f_c, d_c = curves['f_er'][c], curves['er_db'][c]
-            i = int(np.argmax(d_c))  # and around this configuration's own sweep maximum
-            lo, hi = f_c[max(i - 1, 0)], f_c[min(i + 1, len(f_c) - 1)]
-            fr.extend(np.geomspace(lo, hi, cfg.refine + 2)[1:-1])
-            plan.extend((c, f, 2000 + j) for j, f in enumerate(fr))
-        _sweep_batch(loop, cfg, plan, n_short, n_settle, sweep, prog, 'sweep, peak refinement',
-                     opts=opts, resolve=resolve)
-        collect()
+    # --- batch 3 (short): refinement around each configuration's own maximum -----------------
+    for ctx in ctxs:  # the maxima of the sweep itself (the bands are placed independently)
+        collect(ctx, False)
+    if cfg0.refine > 0:
+        ref_b = _Batch()
+        for ctx in ctxs:
+            plan = []
+            for c in names:
+                f_c, d_c = ctx.curves['f_er'][c], ctx.curves['er_db'][c]
+                i = int(np.argmax(d_c))
+                lo, hi = f_c[max(i - 1, 0)], f_c[min(i + 1, len(f_c) - 1)]
+                own = np.geomspace(lo, hi, cfg0.refine + 2)[1:-1]
+                plan.extend((c, f, 2000 + len(band) + j) for j, f in enumerate(own))
+            ctx.add_sines(ref_b, plan, n_short)
+        out = ref_b.run(loop, n_settle + n_short, opts, prog, 'sweep, peak refinement',
+                        ('y', 'd'))
+        _collect(ref_b, out, n_settle + n_short)
+        del out
+        for ctx in ctxs:
+            collect(ctx, True)
+    return [_figures_of_merit(ctx, geo, mg, poles, df_freqs) for ctx in ctxs]
 
-    # --- batch 3: averaged steps --------------------------------------------------------------
-    n_pre = round(cfg.step_pre_s / ts)
-    n_post = round(cfg.step_post_s / ts)
+
+def _figures_of_merit(ctx: _Reading, geo: dict, mg: dict, poles, df_freqs) -> dict:
+    """Summary and curves of one reading from the runs gathered in ``ctx``."""
+    loop, cfg, reading, names, resolve = ctx.loop, ctx.cfg, ctx.reading, ctx.names, ctx.resolve
+    spec = LOOPS[loop]
+    ts = spec.ts_s
+    nyq, nperseg, dsa = geo['nyq'], geo['nperseg'], geo['dsa']
+    n_settle, n_window = geo['n_settle'], geo['n_window']
+    n_pre, n_post = geo['n_pre'], geo['n_post']
     n_c = n_pre + n_post
+    curves, pes, df = ctx.curves, ctx.pes, ctx.df
+    opts = {**ctx.opts, 'sensor_um_per_unit': ctx.unit} if loop == 'section6' else ctx.opts
     st_cfg = [c for c in names for _ in range(cfg.step_runs)]
-    st_seed = [cfg.seed + 200_000 + j for _ in names for j in range(cfg.step_runs)]
-    dem = np.zeros((len(st_cfg), n_c))
-    dem[:, n_pre:] = cfg.step_amplitude_um
-    prog.start(f'{loop}: step responses ({len(st_cfg)} runs)')
-    out = batched_runs(loop, [resolve(c) for c in st_cfg], st_seed, dem,
-                       record=('y', 'weights'), progress=prog, **opts)
-    y_steps = out['y']
-    w_steps = out['weights']
-    del out
 
     # --- figures of merit ---------------------------------------------------------------------
     f_an = np.geomspace(cfg.f_min_hz, 0.999 * nyq, 3000)
@@ -483,15 +630,14 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
             lf, lv = line_at(f_d, a_d, 30.0)
             dsa_rows[key] = {'resolution_hz': span / lines, 'line_hz': lf,
                              'db': 20.0 * math.log10(lv)}
-        rows_idx = [i for i, n in enumerate(st_cfg) if n == c]
-        ys = y_steps[rows_idx]
+        ys = ctx.y_steps[c]
         av = step_average(ys)
         curves['steps'][c] = av
         t = np.arange(n_c) * ts
         sm = step_metrics(t, av['mean'], cfg.step_amplitude_um, n_pre * ts)
         active = resolve(c)
         if active is not None:
-            wm = w_steps[rows_idx][:, :, :active.n_nodes].mean(axis=0)
+            wm = ctx.w_steps[c]
             curves.setdefault('weights', {})[c] = wm
             t_ad = _adaptation(t[n_pre:], wm[n_pre:], cfg.adapt_band)
             t_ad0 = _adaptation(t[:n_pre], wm[:n_pre], cfg.adapt_band)
@@ -641,8 +787,39 @@ def run_sensitivity(cfg: StudyConfig, progress: Progress | None = None,
     return out
 
 
+def reading_configs(cfg: StudyConfig) -> list[tuple[str, StudyConfig]]:
+    """(reading, configuration) of every Section 6 reading of ``cfg``, the default first.
+
+    The default reading runs ``cfg`` as given. The others keep its sweep (every frequency and
+    the peak refinement: Table 3 and the 10 Hz figure come out of the same grid) and the
+    describing-function runs, with a quarter of the step runs (at least 25 where ``cfg`` has
+    100: the step average and the mean weights behind the adaptation time stay far above
+    their scatter, see docs/spinstand.md) and half the spectrum realisations (at least 8:
+    each is 0.2 s long, so the 8 Hz lines average 8 x 3 segment-spectra).
+    """
+    out = []
+    for j, reading in enumerate(cfg.readings):
+        rcfg = cfg if j == 0 else dataclasses.replace(
+            cfg, step_runs=max(1, cfg.step_runs // 4),
+            spectrum_seeds=max(1, cfg.spectrum_seeds // 2))
+        out.append((reading, rcfg))
+    return out
+
+
+def _section5_worker(cfg: StudyConfig, enabled: bool) -> tuple[dict, float]:
+    prog = Progress(enabled)
+    prog.tty = False  # whole lines: the other loop's bar shares the terminal
+    t1 = time.perf_counter()
+    res = run_loop('section5', cfg, prog, None)
+    return res, time.perf_counter() - t1
+
+
 def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
-    """Run every loop of ``cfg``; the Section 6 loop once per reading of ``cfg.readings``.
+    """Run every loop of ``cfg``; the Section 6 loop under every reading of ``cfg.readings``.
+
+    The Section 6 readings share their engine calls (:func:`run_readings`); with both loops,
+    the Section 5 loop runs at the same time in a second process when ``cfg.processes`` is 2
+    (its Peng plant is stepped run by run, the spin stand is vectorised).
 
     Returns
     -------
@@ -653,22 +830,36 @@ def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
     """
     t0 = time.perf_counter()
     loops, curves, times, readings, rcurves = {}, {}, {}, {}, {}
-    for loop in cfg.loops:
-        todo = cfg.readings if loop == 'section6' else (None,)
-        for j, reading in enumerate(todo):
-            t1 = time.perf_counter()
-            # The readings after the default one with a quarter of the step runs and half the
-            # spectrum realisations (the sweep is the same): the study stays inside 2 minutes.
-            rcfg = cfg if j == 0 else dataclasses.replace(
-                cfg, step_runs=max(1, cfg.step_runs // 4),
-                spectrum_seeds=max(1, cfg.spectrum_seeds // 2))
-            res = run_loop(loop, rcfg, progress, reading)
-            key = loop if reading is None else f'{loop}:{reading}'
-            times[key] = time.perf_counter() - t1
-            if reading is not None:
-                readings[reading], rcurves[reading] = res['summary'], res['curves']
-            if loop not in loops:
+    prog = progress if progress is not None else Progress(False)
+    s5 = None
+    pool = None
+    if 'section5' in cfg.loops and 'section6' in cfg.loops and cfg.processes > 1:
+        ctx = multiprocessing.get_context('fork' if 'fork' in
+                                          multiprocessing.get_all_start_methods() else None)
+        pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=ctx)
+        s5 = pool.submit(_section5_worker, cfg, prog.enabled)
+    try:
+        for loop in cfg.loops:
+            if loop == 'section6':
+                t1 = time.perf_counter()
+                items = reading_configs(cfg)
+                for (reading, _), res in zip(items, run_readings(loop, items, prog),
+                                             strict=True):
+                    readings[reading], rcurves[reading] = res['summary'], res['curves']
+                times['section6'] = time.perf_counter() - t1
+                loops[loop], curves[loop] = readings[items[0][0]], rcurves[items[0][0]]
+            elif s5 is None:
+                t1 = time.perf_counter()
+                res = run_loop(loop, cfg, prog, None)
+                times[loop] = time.perf_counter() - t1
                 loops[loop], curves[loop] = res['summary'], res['curves']
+        if s5 is not None:
+            res, times['section5'] = s5.result()
+            loops['section5'], curves['section5'] = res['summary'], res['curves']
+            loops = {k: loops[k] for k in cfg.loops}
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     if cfg.sensitivity and 'section6' in cfg.loops:
         t1 = time.perf_counter()
         sens = run_sensitivity(cfg, progress)
