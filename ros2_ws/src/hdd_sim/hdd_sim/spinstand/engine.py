@@ -86,6 +86,22 @@ class _LawVec:
             vals = [getattr(law, name) for law in laws]
             setattr(self, name, vals[0] if all(v == vals[0] for v in vals)
                     else np.array(vals))
+        self.per_run = any(isinstance(getattr(self, n), np.ndarray) for n in _LAW_COEFFICIENTS)
+
+    def take(self, idx: np.ndarray) -> _LawVec:
+        """The coefficients of runs ``idx`` (self if every run shares them)."""
+        if not self.per_run:
+            return self
+        out = object.__new__(_LawVec)
+        out.bias, out.friction, out.per_run = self.bias, self.friction, True
+        for name in _LAW_COEFFICIENTS:
+            setattr(out, name, _at(getattr(self, name), idx))
+        return out
+
+
+def _at(x, idx: np.ndarray):
+    """x[idx] of a per-run array, x itself if shared (a float)."""
+    return x[idx] if isinstance(x, np.ndarray) else x
 
 
 def _shared_or_array(values: Sequence[float]):
@@ -138,6 +154,7 @@ class BatchSpinStand:
             if g not in laws:
                 laws[g] = peng_law(p0.disturbance, g, p0.pivot_scaling)
         self._law = _LawVec([laws[p.gain_um_s2_per_v] for p in params])
+        self._law_at = self._law.take
         self._n1, self._h1, self._n2, self._h2 = p0.pieces
         pieces = (self._h1,) * self._n1 + (self._h2,) * self._n2
         self._mat_t = np.ascontiguousarray(flex_matrix(SPINSTAND_SECTIONS, pieces).T)
@@ -230,34 +247,37 @@ class BatchSpinStand:
             a = _acc_vec(law, y + hh * v, v + hh * a0, ku, cyu, s)
             v1 = v + h * a
             fwd = v1 * s > 0.0
-            if not any_stuck and fwd.all():  # every run slides on: no masks needed
-                y = y + h * (v + 0.5 * h * a)
-                v = v1
-                z[:, nx + i] = y
-                z[:, nx + m1 + i] = v
-                continue
-            mov = ~stuck
-            ok = mov & fwd
-            ev = mov & ~fwd
-            y_new = np.where(ok, y + h * (v + 0.5 * h * a), y)
-            v_new = np.where(ok, v1, v)
-            if ev.any():
+            y_new = y + h * (v + 0.5 * h * a)  # sliding on; stuck runs and events below
+            v_new = v1
+            if any_stuck:
+                np.copyto(y_new, y, where=stuck)
+                np.copyto(v_new, v, where=stuck)
+                ev = np.flatnonzero(~(fwd | stuck))
+            else:
+                ev = np.flatnonzero(~fwd)
+            if ev.size:  # velocity zeros inside the sub-step: the few runs where they occur
+                lw = self._law_at(ev)
+                ye0, ve, ae = y[ev], v[ev], a[ev]
+                ue, kue, cyue = _at(u, ev), _at(ku, ev), _at(cyu, ev)
                 with np.errstate(divide='ignore', invalid='ignore'):
-                    t = np.where(a != 0.0, -v / a, 0.0)
-                ye = y + t * (v + 0.5 * t * a)
-                te = _t_e_vec(law, ye, ku)
-                tsn = syu * np.abs(u * ye) + s0
+                    t = np.where(ae != 0.0, -ve / ae, 0.0)
+                ye = ye0 + t * (ve + 0.5 * t * ae)
+                te = _t_e_vec(lw, ye, kue)
+                tsn = lw.syu_um_s2_per_um_v * np.abs(ue * ye) + lw.s0_um_s2
                 stk = np.abs(te) <= tsn
                 s_e = _sign(te)
                 r = h - t
-                a2 = te - (np.abs(cyu * ye) + fc) * s_e
-                y_new = np.where(ev, np.where(stk, ye, ye + 0.5 * r * r * a2), y_new)
-                v_new = np.where(ev, np.where(stk, 0.0, r * a2), v_new)
-                s = np.where(ev & ~stk, s_e, s)
-                t_s = np.where(ev & stk, tsn, t_s)
-                stuck = stuck | (ev & stk)
-                any_stuck = bool(stuck.any())
-                self.zeros += int(np.count_nonzero(ev))
+                a2 = te - (np.abs(cyue * ye) + lw.fc_um_s2) * s_e
+                y_new[ev] = np.where(stk, ye, ye + 0.5 * r * r * a2)
+                v_new[ev] = np.where(stk, 0.0, r * a2)
+                s = s.copy()
+                s[ev] = np.where(stk, s[ev], s_e)
+                t_s = t_s.copy()
+                t_s[ev] = np.where(stk, tsn, t_s[ev])
+                stuck = stuck.copy()
+                stuck[ev] = stuck[ev] | stk
+                any_stuck = any_stuck or bool(stk.any())
+                self.zeros += int(ev.size)
             y, v = y_new, v_new
             z[:, nx + i] = y
             z[:, nx + m1 + i] = v
