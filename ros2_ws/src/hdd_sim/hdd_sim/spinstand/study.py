@@ -313,6 +313,8 @@ class _Batch:
 
     def __init__(self) -> None:
         self.tags: list = []
+        self.rows: list[int] = []  # tag i -> engine row (identical runs share one)
+        self._keys: dict[tuple, int] = {}
         self.rbf: list = []
         self.seeds: list[int] = []
         self.units: list[float] = []
@@ -324,6 +326,12 @@ class _Batch:
     def add(self, tag, rbf, seed: int, unit: float, *, f: float = 0.0, amp: float = 0.0,
             step_at: int = -1, group: int = -1) -> None:
         self.tags.append(tag)
+        key = (rbf, int(seed), float(unit), float(f), float(amp), int(step_at), int(group))
+        if group < 0 and key in self._keys:  # the same run for another reading: run it once
+            self.rows.append(self._keys[key])
+            return
+        self._keys[key] = len(self.seeds)
+        self.rows.append(len(self.seeds))
         self.rbf.append(rbf)
         self.seeds.append(int(seed))
         self.units.append(float(unit))
@@ -346,7 +354,7 @@ class _Batch:
         units = self.units if len(set(self.units)) > 1 else self.units[0]
         if loop != 'section6':
             units = 1.0
-        prog.start(f'{loop}: {label} ({len(self.tags)} runs)')
+        prog.start(f'{loop}: {label} ({len(self.seeds)} runs)')
         return batched_runs(loop, self.rbf, self.seeds, dem, record=record, progress=prog,
                             sensor_um_per_unit=units, weight_groups=groups, **opts)
 
@@ -415,7 +423,7 @@ def _collect(batch: _Batch, out: dict, n_steps: int, n_c: int = 0) -> None:
     e = out['y'] - out['d']
     per_point: dict[tuple, list] = {}
     steps: dict[tuple, list] = {}
-    for row, (ctx, kind, c, fs, nw, extra) in enumerate(batch.tags):
+    for row, (ctx, kind, c, fs, nw, extra) in zip(batch.rows, batch.tags, strict=True):
         ts = LOOPS[ctx.loop].ts_s
         if kind == 'er':
             k0 = n_steps - nw
@@ -439,6 +447,30 @@ def _collect(batch: _Batch, out: dict, n_steps: int, n_c: int = 0) -> None:
             ctx.w_steps = getattr(ctx, 'w_steps', {})
             rbf = ctx.resolve(c)
             ctx.w_steps[c] = out['weights_mean'][ctx.step_groups[c], :n_c, :rbf.n_nodes]
+
+
+#: How far below the densest band's the analytic maximum on a coarser band may lie, dB.
+BAND_TOLERANCE_DB = 0.005
+
+
+def _band(spec, f0: float, refine: int) -> np.ndarray:
+    """Sweep points within +-2 % of a resonant maximum ``f0`` of the linear loop.
+
+    The coarsest of 2, 4 and 8 x ``refine`` + 1 log-spaced points whose analytic |S| maximum
+    lies within :data:`BAND_TOLERANCE_DB` of the densest band's: a narrow peak gets the dense
+    band, a broad one (where the points would repeat the same value) a coarse one.
+    """
+    def grid(m: int) -> np.ndarray:
+        return np.geomspace(0.98 * f0, 1.02 * f0, m * refine + 1)
+
+    def top(f: np.ndarray) -> float:
+        return float(np.max(np.abs(1.0 / (1.0 + spec.loop_response(f)))))
+
+    best = 20.0 * math.log10(top(grid(8)))
+    for m in (2, 4):
+        if best - 20.0 * math.log10(top(grid(m))) <= BAND_TOLERANCE_DB:
+            return grid(m)
+    return grid(8)
 
 
 def _geometry(loop: str, cfg: StudyConfig) -> dict:
@@ -521,10 +553,8 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
            if s_lin[i] >= s_lin[i - 1] and s_lin[i] >= s_lin[i + 1] and s_lin[i] > 1.0]
     centres = sorted(loc, key=lambda i: -s_lin[i])[:2]
     band = []
-    for i in centres:
-        band.extend(np.geomspace(0.98 * f_lin[i], 1.02 * f_lin[i], 8 * cfg0.refine + 1))
-    if cfg0.refine == 0:
-        band = []
+    for i in centres if cfg0.refine > 0 else ():
+        band.extend(_band(spec, f_lin[i], cfg0.refine))
 
     # --- batch 1 (long): low sweep frequencies, the d = 0 spectra, the DF test -----------------
     long_b = _Batch()
