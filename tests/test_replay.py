@@ -357,7 +357,7 @@ def test_nn_node_parameters_name_every_field():
     args = nn_node_parameters(cfg, 1e-4, run_id='r1')
     text = ' '.join(args)
     for f in ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma',
-              'sigma', 'law', 'config', 'ts_s'):
+              'sigma', 'law', 'config', 'ts_s', 'width_reading', 'input_unit'):
         assert f'{f}:=' in text
     assert "config:='paper-sim'" in text and "run_id:='r1'" in text
     assert "config:='custom'" in ' '.join(nn_node_parameters({**cfg, 'name': 'mine'}, 1e-4))

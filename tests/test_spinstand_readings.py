@@ -129,3 +129,41 @@ def test_settle_time_is_the_last_exit_from_the_band():
     x = np.array([1.0, 0.5, 0.2, 0.3, 0.05, 0.01, 0.0, 0.0, 0.0, 0.0])
     assert settle_time(t, x, 0.1) == pytest.approx(4e-3)
     assert settle_time(t, np.zeros(10), 0.1) == 0.0
+
+
+def test_readings_mixed_in_one_batch_equal_their_own_batches():
+    """Per-run K, law coefficients and controller sections: runs of the 'um' and 'ldv-volt'
+    readings advanced together give the samples they give alone (to the last bits that the
+    matrix product and numpy's vector exp/arctan may change with the batch size)."""
+    from hdd_sim.spinstand.loops import batched_runs
+
+    cfgs = [table1_config((2, 3, 5), reading='literal'), table1_config((5,), reading='ldv'),
+            None]
+    units = [INPUT_UNITS[c.input_unit] if c else 2.0 for c in cfgs]
+    n = 300
+    dem = 0.2 * np.sin(2 * np.pi * 700.0 * TS * np.arange(n))[None, :].repeat(3, axis=0)
+    kw = dict(record=('y', 'u_nn', 'f_true'), measurement='ldv', track_bias=True, drift=True)
+    mixed = batched_runs('section6', cfgs, [1, 1, 2], dem, sensor_um_per_unit=units,
+                         weight_groups=[0, 1, -1], **kw)
+    for i in range(3):
+        alone = batched_runs('section6', [cfgs[i]], [[1, 1, 2][i]], dem[i:i + 1],
+                             sensor_um_per_unit=units[i], **kw)
+        for key in kw['record']:
+            npt.assert_allclose(mixed[key][i], alone[key][0], rtol=0, atol=1e-12, err_msg=key)
+    assert mixed['weights_mean'].shape == (2, n, 3)
+    assert np.any(mixed['weights_mean'][1, -1, :1]) and not np.any(mixed['weights_mean'][1, :, 1:])
+
+
+def test_nn_node_declares_the_reading_labels_and_bags_carry_them():
+    from hdd_common.describe import nn_description
+    from hdd_nn import nn_node
+
+    names = nn_node.all_param_names()
+    assert 'width_reading' in names and 'input_unit' in names
+    base = table1_config((5,), reading='ldv', name='x')
+    specs = {p.name: p for p in nn_node.field_params(base)}
+    assert (specs['width_reading'].default, specs['input_unit'].default) == ('literal',
+                                                                            'ldv-volt')
+    assert all(specs[f].description for f in ('width_reading', 'input_unit'))
+    cfg_json = json.loads(nn_description(base)[-1])
+    assert (cfg_json['width_reading'], cfg_json['input_unit']) == ('literal', 'ldv-volt')

@@ -32,7 +32,16 @@ from hdd_common.ros import (
     require_positive_finite,
     run_node,
 )
-from hdd_nn.rbf import CONFIG_NAMES, LAWS, NonFiniteError, RbfCompensator, RbfConfig, named_config
+from hdd_nn.rbf import (
+    CONFIG_NAMES,
+    INPUT_UNITS,
+    LAWS,
+    WIDTH_READINGS,
+    NonFiniteError,
+    RbfCompensator,
+    RbfConfig,
+    named_config,
+)
 
 NODE_NAME = 'nn'
 CUSTOM = 'custom'
@@ -54,6 +63,12 @@ FIELD_DESCRIPTIONS = {
     'gamma': 'adaptation gains Gamma_ii, V/um per sample (> 0, one per node)',
     'sigma': 'forgetting factor per sample, 0 < sigma < 1',
     'law': f"weight-law direction: {' or '.join(repr(x) for x in LAWS)}",
+    'width_reading': "label of the Table 1 width reading the widths come from: "
+                     f"{', '.join(repr(x) for x in WIDTH_READINGS)} or '' (none; docs/nn.md); "
+                     'recorded in the bag, the widths above are what the add-on uses',
+    'input_unit': 'label of the unit the Table 1 numbers are read in: '
+                  f"{' or '.join(repr(x) for x in INPUT_UNITS)} (docs/nn.md); recorded in the "
+                  'bag, the fields above are already in um',
 }
 _ARRAYS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
 
@@ -65,6 +80,9 @@ def field_params(base: RbfConfig | None) -> tuple[ParamSpec, ...]:
     specs.append(ParamSpec('sigma', base.sigma if base else math.nan,
                            FIELD_DESCRIPTIONS['sigma'], 'double'))
     specs.append(ParamSpec('law', base.law if base else LAWS[0], FIELD_DESCRIPTIONS['law']))
+    for f, default in (('width_reading', ''), ('input_unit', 'um')):
+        specs.append(ParamSpec(f, getattr(base, f) if base else default,
+                               FIELD_DESCRIPTIONS[f], 'string'))
     return tuple(specs)
 
 
@@ -91,7 +109,8 @@ class NnNode(ReactiveNode):
         v = declare_parameters(self, (CONFIG_PARAM, *BASE_PARAMS, *field_params(base)))
         require_positive_finite(v, 'ts_s', 'timeout_s', 'startup_timeout_s')
         try:
-            cfg = RbfConfig(**{f: v[f] for f in (*_ARRAYS, 'sigma', 'law')},
+            cfg = RbfConfig(**{f: v[f] for f in (*_ARRAYS, 'sigma', 'law', 'width_reading',
+                                                 'input_unit')},
                             name=name, ts_s=base.ts_s if base else v['ts_s'])
         except ValueError as exc:
             raise core_error(exc, v) from None

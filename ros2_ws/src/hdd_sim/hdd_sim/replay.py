@@ -365,7 +365,10 @@ def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> 
         vals = ', '.join(repr(float(v)) for v in config[f])
         out += ['-p', f'{f}:=[{vals}]']
     out += ['-p', f'sigma:={float(config["sigma"])!r}',
-            '-p', f"law:='{config.get('law', 'descent')}'"]
+            '-p', f"law:='{config.get('law', 'descent')}'",
+            # the reading labels (bags from before issue 10 have none: the defaults)
+            '-p', f"width_reading:='{config.get('width_reading', '')}'",
+            '-p', f"input_unit:='{config.get('input_unit', 'um')}'"]
     if run_id:
         out += ['-p', f"run_id:='{run_id}'"]
     return out
