@@ -16,6 +16,7 @@ in-process side of the ROS-graph spot check); :func:`batched_runs` runs many at 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -163,8 +164,8 @@ class LoopSpec:
     def loop_response(self, f_hz) -> np.ndarray:
         """Open loop L = P C at ``f_hz`` (linear plant), complex."""
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
-        return zoh_frequency_response(self.plant_model(), f, self.ts_s) \
-            * self.controller().frequency_response(f)
+        model, ctrl = _linear_parts(self)
+        return zoh_frequency_response(model, f, self.ts_s) * ctrl.frequency_response(f)
 
     def disk_params(self, seed: int, *, rro: bool = True, windage: bool = True,
                     noise: bool = True, disturbance: str = 'full',
@@ -180,6 +181,14 @@ class LoopSpec:
                                * sensor_um_per_unit,
                                delay_s=SPINSTAND_DELAY_S if self.name == 'section6'
                                else 0.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _linear_parts(spec: LoopSpec) -> tuple:
+    """(plant model, controller) behind :meth:`LoopSpec.loop_response`, built once per loop
+    (an expm and a zpk2sos each: margins' root finding calls loop_response hundreds of times).
+    """
+    return spec.plant_model(), spec.controller()
 
 
 LOOPS: dict[str, LoopSpec] = {

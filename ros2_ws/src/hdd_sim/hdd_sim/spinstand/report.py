@@ -109,6 +109,8 @@ def write_figures(curves: dict, summary: dict, out: Path) -> list[str]:
     out.mkdir(parents=True, exist_ok=True)
     names = []
     for loop, cv in curves.items():
+        if loop not in LOOPS:  # 'readings': the per-reading curves, drawn below
+            continue
         spec = LOOPS[loop]
         pre = '' if loop == 'section6' else 's5_'
         lp = summary['loops'][loop]

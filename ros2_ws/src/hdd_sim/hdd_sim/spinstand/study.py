@@ -541,9 +541,10 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
     long_f = [f for f in grid if cfg0.min_periods / f > SHORT_WINDOW_S]
     short_f = [f for f in grid if cfg0.min_periods / f <= SHORT_WINDOW_S]
     # describing-function test: the lowest frequency and the linear loop's resonant peak
-    f_an0 = np.geomspace(cfg0.f_min_hz, 0.999 * nyq, 3000)
-    s_an0 = np.abs(1.0 / (1.0 + spec.loop_response(f_an0)))
-    df_freqs = (cfg0.f_min_hz, float(f_an0[int(np.argmax(s_an0))]))
+    f_an = np.geomspace(cfg0.f_min_hz, 0.999 * nyq, 3000)
+    l_an = spec.loop_response(f_an)
+    s_an0 = np.abs(1.0 / (1.0 + l_an))
+    df_freqs = (cfg0.f_min_hz, float(f_an[int(np.argmax(s_an0))]))
     df_plan = [(c, f, 10 * i + j, a) for c in names for i, f in enumerate(df_freqs)
                for j, a in enumerate(cfg0.df_amplitudes_um)]
     # dense bands around the linear loop's resonant maxima (known before any run)
@@ -615,11 +616,19 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
         del out
         for ctx in ctxs:
             collect(ctx, True)
-    return [_figures_of_merit(ctx, geo, mg, poles, df_freqs) for ctx in ctxs]
+    # the linear loop's analytic curves (the same under every reading)
+    s_an = 20.0 * np.log10(np.abs(1.0 / (1.0 + l_an)))
+    i_pk = int(np.argmax(s_an))  # the resonant peak is narrower than the grid: zoom in
+    f_zoom = np.linspace(f_an[max(i_pk - 1, 0)], f_an[min(i_pk + 1, len(f_an) - 1)], 2001)
+    s_zoom = 20.0 * np.log10(np.abs(1.0 / (1.0 + spec.loop_response(f_zoom))))
+    analytic = (f_an, s_an, f_zoom, s_zoom, l_an)
+    return [_figures_of_merit(ctx, geo, mg, poles, df_freqs, analytic) for ctx in ctxs]
 
 
-def _figures_of_merit(ctx: _Reading, geo: dict, mg: dict, poles, df_freqs) -> dict:
-    """Summary and curves of one reading from the runs gathered in ``ctx``."""
+def _figures_of_merit(ctx: _Reading, geo: dict, mg: dict, poles, df_freqs,
+                      analytic: tuple) -> dict:
+    """Summary and curves of one reading from the runs gathered in ``ctx``; ``analytic``:
+    (f, |S| dB, zoomed f, zoomed |S| dB, L) of the linear loop."""
     loop, cfg, reading, names, resolve = ctx.loop, ctx.cfg, ctx.reading, ctx.names, ctx.resolve
     spec = LOOPS[loop]
     ts = spec.ts_s
@@ -632,14 +641,10 @@ def _figures_of_merit(ctx: _Reading, geo: dict, mg: dict, poles, df_freqs) -> di
     st_cfg = [c for c in names for _ in range(cfg.step_runs)]
 
     # --- figures of merit ---------------------------------------------------------------------
-    f_an = np.geomspace(cfg.f_min_hz, 0.999 * nyq, 3000)
-    s_an = 20.0 * np.log10(np.abs(1.0 / (1.0 + spec.loop_response(f_an))))
-    i_pk = int(np.argmax(s_an))  # the resonant peak is narrower than the grid: zoom in
-    f_zoom = np.linspace(f_an[max(i_pk - 1, 0)], f_an[min(i_pk + 1, len(f_an) - 1)], 2001)
-    s_zoom = 20.0 * np.log10(np.abs(1.0 / (1.0 + spec.loop_response(f_zoom))))
+    f_an, s_an, f_zoom, s_zoom, l_an = analytic
     curves.update({'f_analytic': f_an, 's_analytic_db': s_an, 'f_spec': None, 'amp': {},
                    'psd': {}, 'steps': {}, 't_step_s': (np.arange(n_c) - n_pre) * ts,
-                   'loop_f': f_an, 'loop_l': spec.loop_response(f_an)})
+                   'loop_f': f_an, 'loop_l': l_an})
     summary_cfg = {}
     for c, label in zip(names, spec.labels, strict=True):
         f_er, db = curves['f_er'][c], curves['er_db'][c]
