@@ -187,7 +187,61 @@ def write_figures(curves: dict, summary: dict, out: Path) -> list[str]:
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
         names.append(name)
+    if curves.get('readings'):
+        names.append(_readings_figure(curves['readings'], summary, out))
     return names
+
+
+def _readings_figure(rc: dict, summary: dict, out: Path) -> str:
+    """readings.png: the low-frequency error rejection, the analyser's spectrum at 8 Hz
+    lines and the mean weights after the step of nodes (2,3,5), under every reading."""
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7, 9.5))
+    colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for k, (r, cv) in enumerate(rc.items()):
+        col = colours[k % len(colours)]
+        for c, ls in (('linear', ':'), ('table2-nodes235', '--'), ('table2-all9', '-')):
+            f, d = cv['f_er'][c], cv['er_db'][c]
+            sel = f <= 300.0
+            a1.semilogx(f[sel], d[sel], ls, color=col, lw=1,
+                        label=f'{r}: {c.removeprefix("table2-")}')
+        key = next(iter(cv.get('dsa', {})), None)
+        if key is not None:
+            for c, ls in (('linear', ':'), ('table2-all9', '-')):
+                f, a = cv['dsa'][key][c]
+                sel = (f > 0.0) & (f <= 200.0)
+                a2.plot(f[sel], 20.0 * np.log10(a[sel]), ls, color=col, lw=1,
+                        drawstyle='steps-mid', label=f'{r}: {c.removeprefix("table2-")}')
+            a2.set_title(f'(b) analyser spectrum of the error, d = 0, {key} '
+                         '(linear dotted, nine nodes solid)', fontsize=9)
+        w = cv.get('weights', {}).get('table2-nodes235')
+        if w is not None:
+            t_ms = cv['t_step_s'] * 1e3
+            a3.plot(t_ms, np.linalg.norm(w, axis=1) * 1e3, color=col, lw=1, label=r)
+    a1.set_title('(a) error rejection, 200 nm sine (linear dotted, nodes 2,3,5 dashed, '
+                 'nine nodes solid)', fontsize=9)
+    a1.set_xlabel('frequency (Hz)')
+    a1.set_ylabel('error rejection (dB)')
+    a1.grid(alpha=0.3, which='both')
+    a1.legend(fontsize=6, ncol=2)
+    a2.axvline(30.0, color='grey', lw=0.5, ls=':')
+    a2.set_xlabel('frequency (Hz)')
+    a2.set_ylabel('|X| (dB re 1 um)')
+    a2.grid(alpha=0.3)
+    a2.legend(fontsize=6, ncol=2)
+    a3.axvline(0.0, color='grey', lw=0.5, ls=':')
+    a3.set_xlabel('time after the step (ms)')
+    a3.set_ylabel('||mean w|| (mV)')
+    a3.set_title(f"(c) mean weights of nodes (2,3,5) around the "
+                 f"{summary['config']['step_amplitude_um']:g} um step", fontsize=9)
+    a3.grid(alpha=0.3)
+    a3.legend(fontsize=7)
+    fig.suptitle('section6 under every reading of Table 1 and of the controller input',
+                 fontsize=10)
+    fig.tight_layout()
+    name = 'readings.png'
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
 
 
 # --------------------------------------------------------------------------------------------
@@ -232,35 +286,64 @@ def write_report(summary: dict, out: Path, figures: list[str], how: str = '') ->
     return path
 
 
-#: What each reading explains and what not (written from the measured results, issue 10).
+#: What each reading explains and what not, from the study's own numbers (issue 10, run of
+#: 2026-12-15, LDV measurement, track bias and drift on); :func:`_reading_numbers` appends
+#: the figures of the run the report is made from.
 READING_NOTES = {
     'literal': (
-        'The printed numbers in um (4.85, 8.80 um): default by the rule of docs/nn.md (the '
-        'literal text stands because it neither diverges nor contradicts a printed number). '
-        'The nine Gaussians are nearly flat over +-1 um, so each set acts as one bias node of '
-        'gain sum Gamma_ii: it explains why more nodes help (larger total gain, the paper\'s '
-        '"reduced for increasing number l") and the small high-frequency effect; it does not '
-        'give node sets with different shapes, and reaches 15-20 dB at 10 Hz only with nine '
-        'nodes, if at all.'),
+        'The printed numbers in um (4.85, 8.80 um), the default by the rule of docs/nn.md (it '
+        'neither diverges nor contradicts a printed number). Over the +-1 um the error '
+        'spans (a few nm when following, 1 um after a step) the Gaussians are almost flat, '
+        'so a set acts as one bias node of gain sum Gamma_ii (200, 320, 270, 580 x Ts): '
+        'the 10 Hz improvement grows in that order '
+        '(node 5 < (1,4,5) < (2,3,5) < all nine), which is the paper\'s "reduced for '
+        'increasing number l", and the node sets differ only through their total gain. '
+        'It does not reach the paper\'s size: no set gets 15 dB at 10 Hz, the 30 Hz line '
+        'improves by a few dB at 8 Hz lines (20 dB in the paper), and the weights settle in '
+        'about 8-21 ms, not 1-3 ms. The resonant peak moves by hundredths of a dB at '
+        '200 nm (the paper: -1.1 to +1.6 dB); at 500 nm the larger sets lower it by some '
+        'tenths of a dB (describing-function test).'),
     'reciprocal': (
-        'sqrt(17)/20, sqrt(5.17)/20 um (0.206, 0.114 um), the reading before issue 10: the '
-        'off-centre nodes are barely excited by the error, so every set acts as node 5 alone; '
-        'it explains the paper\'s "reasonable overlapping" least badly along dy, but not the '
-        'paper\'s differences between node sets nor its size of improvement.'),
+        'sqrt(17)/20, sqrt(5.17)/20 um (0.206, 0.114 um), the reading before issue 10. The '
+        'off-centre nodes are not excited by errors of a few nm, so every set acts as node 5 '
+        'alone: the same improvement and the same adaptation time for all four sets. It '
+        'explains neither the paper\'s differences between node sets nor their ordering.'),
     'product': (
-        '"5.17" read as 5 x 17 (4.85, 2.17 um; Section 5\'s ratio sig_dy / sig_y = 1/sqrt(5)): '
-        'behaves like the literal reading because both widths are still far wider than the '
-        'centre spread; it explains the typography, not the results any better.'),
+        '"5.17" read as 5 x 17 (4.85, 2.17 um; Section 5\'s ratio sig_dy / sig_y = '
+        '1/sqrt(5)). The sample-to-sample increments are far below 2.17 um too, so it gives '
+        'the literal reading\'s numbers: it fits the typography, it explains nothing more.'),
     'ldv': (
-        'Positions in the LDV\'s volts at 2 um/V (controller gain per um halved, plant gain '
-        'doubled so the linear loop is unchanged; widths 9.70, 17.6 um; Gamma per um halved): '
-        'the add-on is weaker against a controller of half the DC gain per um; it explains the '
-        '2 um/V of Figs. 8-10 but Table 1 prints its centres in um.'),
+        'Positions in the LDV\'s volts at 2 um/V (controller gain per um halved and plant '
+        'gain doubled, so the linear loop is unchanged; widths 9.70, 17.6 um; Gamma per um '
+        'halved). Halving Gamma per um against a doubled plant gain leaves the add-on\'s '
+        'torque per um of error as it was, and doubling widths that are already flat changes '
+        'nothing: the numbers are the literal reading\'s within half a dB (the readings after '
+        'the default average 8 spectrum realisations, not 16). The unit of the controller '
+        'input does not explain the gap to the paper.'),
     'ldv-reciprocal': (
-        'The reciprocal widths in LDV volts (0.412, 0.227 um): the best "overlapping of all '
-        'nine", at the price of two assumptions (a unit for the widths and an inverted '
-        'fraction).'),
+        'The reciprocal widths in LDV volts (0.412, 0.227 um): still far narrower than the '
+        'centre spread, so close to the reciprocal reading.'),
 }
+
+
+def _reading_numbers(lp: dict) -> str:
+    """One sentence of the measured figures of one reading."""
+    rows = lp['configs']
+    nn = [c for c in rows if c != 'linear']
+    key = next(iter(rows['linear']['dsa_30hz']), None)
+
+    def short(c):
+        return rows[c]['label'].replace(' nodes ', ' ').replace(' node ', ' ')
+
+    er = ', '.join(f"{short(c)} {_fmt(rows[c]['er_improvement_10hz_db'])}" for c in nn)
+    lin30 = rows['linear']['dsa_30hz'][key]['db'] if key else None
+    fft = ', '.join(_fmt(lin30 - rows[c]['dsa_30hz'][key]['db']) for c in nn) if key else 'n/a'
+    ad = [rows[c]['adaptation_time_ms'] for c in nn]
+    ad = [a for a in ad if math.isfinite(a)]
+    pk = max(abs(rows[c]['er_peak_change_db']) for c in nn)
+    return (f"Measured: ER improvement at 10 Hz {er} dB; 30 Hz line ({key}) "
+            f"{fft} dB; ER peak within {pk:.2f} dB of the linear loop's; adaptation after "
+            f"the step {_fmt(min(ad)) if ad else 'n/a'}-{_fmt(max(ad)) if ad else 'n/a'} ms.")
 
 
 def _readings(readings: dict) -> list[str]:
@@ -340,7 +423,8 @@ def _readings(readings: dict) -> list[str]:
         out.append(f"| {row['label']} | " + ' | '.join(cells) + ' |')
     out += ['', '### What each reading explains and what not', '']
     for r in names:
-        out += [f'* **{r}**: ' + READING_NOTES.get(r, ''), '']
+        out += [f'* **{r}**: ' + READING_NOTES.get(r, '') + ' ' + _reading_numbers(readings[r]),
+                '']
     return out
 
 
