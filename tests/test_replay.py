@@ -339,8 +339,10 @@ def test_a_drive_that_fails_mid_run_leaves_a_bag_that_says_so(domain, tmp_path):
     assert rc == 1
     line = _one_error_line(err)
     # The node publishes u_nn then nn_state each step: SIGSTOP can land between the two.
-    timeout = re.compile(r'timeout: no message on /hdd/(u_nn, /hdd/nn_state|u_nn|nn_state) for step \d+ ')
-    assert line.startswith('replay.py: error: ') and timeout.match(line[len('replay.py: error: '):])
+    timeout = re.compile(r'timeout: no message on /hdd/(u_nn, /hdd/nn_state|u_nn|nn_state) '
+                         r'for step \d+ ')
+    head = 'replay.py: error: '
+    assert line.startswith(head) and timeout.match(line[len(head):])
     for read in (hbag.read_bag, hbag.read_bag_mcap):
         rec = read(out)
         assert rec.run['status'] == 'error' and rec.open_loop

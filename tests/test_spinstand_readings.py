@@ -167,3 +167,15 @@ def test_nn_node_declares_the_reading_labels_and_bags_carry_them():
     assert all(specs[f].description for f in ('width_reading', 'input_unit'))
     cfg_json = json.loads(nn_description(base)[-1])
     assert (cfg_json['width_reading'], cfg_json['input_unit']) == ('literal', 'ldv-volt')
+
+
+def test_bands_are_as_dense_as_the_peak_needs_and_other_readings_run_fewer_runs():
+    from hdd_sim.spinstand.loops import LOOPS
+    from hdd_sim.spinstand.study import StudyConfig, _band, reading_configs
+
+    assert len(_band(LOOPS['section6'], 6143.0, 6)) == 49  # the narrow resonant peak
+    assert len(_band(LOOPS['section5'], 1517.0, 6)) == 13  # a broad hump
+    items = reading_configs(StudyConfig())
+    assert [r for r, _ in items] == list(StudyConfig().readings)
+    assert items[0][1] == StudyConfig()
+    assert {(c.step_runs, c.spectrum_seeds) for _, c in items[1:]} == {(25, 8)}

@@ -332,8 +332,8 @@ def _reading_numbers(lp: dict) -> str:
     nn = [c for c in rows if c != 'linear']
     key = next(iter(rows['linear']['dsa_30hz']), None)
 
-    def short(c):
-        return rows[c]['label'].replace(' nodes ', ' ').replace(' node ', ' ')
+    def short(c):  # '3 nodes (2,3,5)' -> '(2,3,5)'
+        return '(' + rows[c]['label'].split('(')[-1]
 
     er = ', '.join(f"{short(c)} {_fmt(rows[c]['er_improvement_10hz_db'])}" for c in nn)
     lin30 = rows['linear']['dsa_30hz'][key]['db'] if key else None
