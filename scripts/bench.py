@@ -15,8 +15,9 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   and the NN weights; ``soak_rss_growth_mb`` per node from 10 % to 100 % of the run (target
   under 5 MB each) and ``soak_trace_equals_inprocess``;
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
-  (both loops, all configurations, sweeps, spectra, 100-run step averages, sensitivity runs;
-  figures excluded), once, after the loop figures (``--no-spinstand`` skips it).
+  (both loops, the Section 6 loop under every reading, all configurations, sweeps, spectra,
+  step averages, describing-function runs; figures excluded), once, after the loop figures
+  (``--no-spinstand`` skips it).
 
 Every loop figure is the median over ``--repeats`` runs. Targets (2-core machine):
 graph_step_us at most 1.5 x pingpong_rtt_us, at least 3000 samples/s for the graph, at least
