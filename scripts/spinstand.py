@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
     check_output_dir(p, '--out', args.out)
-    check_output_path(p, '--json', args.json)
+    if args.json is not None and args.json.parent.resolve() != args.out.resolve():
+        check_output_path(p, '--json', args.json)  # (inside --out: once --out exists)
     loops = tuple(x for x in args.loops.split(',') if x)
     bad = [x for x in loops if x not in LOOPS]
     if bad or not loops:
@@ -148,8 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
-    if args.json is not None and not args.json.parent.exists():
-        p.error(f'--json: directory {str(args.json.parent)!r} does not exist')
+    check_output_path(p, '--json', args.json)
     t0 = time.perf_counter()
     res = run_study(cfg, Progress(not args.quiet))
     figures = [] if args.no_figures else write_figures(res['curves'], res['summary'], args.out)

@@ -77,6 +77,8 @@ CASES = [
     (_node('hdd_controller.controller_node') + ['--params-file', '@TMP@/typo.yaml'], 2,
      "section 'plnt' reaches no node"),
     (_node('hdd_nn.nn_node') + ['-p', 'sigma:=2.0'], 2, 'nn: invalid parameter sigma=2.0'),
+    (_node('hdd_nn.nn_node') + ['-p', "width_reading:='inverse'"], 2,
+     "nn: invalid parameter width_reading='inverse'"),
     (_node('hdd_nn.nn_node') + ['--params-file', '@FILE@'], 2, 'not valid YAML'),
     (_script('analyze.py') + ['@BAG@'], 2, "'@BAG@/metadata.yaml': not rosbag2 metadata"),
     (_script('analyze.py') + ['@BAG@', '--reader', 'mcap'], 2,
