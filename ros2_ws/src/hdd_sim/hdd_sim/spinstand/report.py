@@ -480,14 +480,21 @@ def _section6(lp: dict) -> list[str]:
             f"{t4['maximal'][1]:g} |", '']
     out += _lowfreq_table(rows)
     out += _step_table(rows)
+    nn_rows = [r for c, r in rows.items() if c != 'linear']
+    er10 = [r['er_improvement_10hz_db'] for r in nn_rows]
+    f30 = [r['fft_improvement_30hz_db'] for r in nn_rows]
+    dsa0 = (f" ({lp['dsa_settings'][0][0]:g} Hz / {lp['dsa_settings'][0][1]} lines)"
+            if lp.get('dsa_settings') else '')
     out += ['### Reading the comparison', '',
             '* The absolute spectrum levels are not comparable with the paper: its DSA settings '
             '(window, line width, averaging, units behind the 2 um/V scaling) are not given, '
             'and the disturbance amplitudes here are the NSS benchmark\'s, not measured on the '
             'A*Star spin stand. Differences between configurations are comparable.',
             '* The add-on acts like a leaky integrator of gain about sum_i Gamma_ii s_i / Ts '
-            'next to the controller\'s DC gain C(1) = 1.94 V/um: it raises the loop gain a '
-            'little at 10 Hz, hardly at 30 Hz, and not at all near the crossover. Whether the '
+            'next to the controller\'s DC gain C(1) = 1.94 V/um: it lowers the error by '
+            f"{_fmt(min(er10))}-{_fmt(max(er10))} dB at 10 Hz and {_fmt(min(f30))}-"
+            f"{_fmt(max(f30))} dB on the 30 Hz line{dsa0}, and moves the resonant peak by at most "
+            f"{max(abs(r['er_peak_change_db']) for r in nn_rows):.2f} dB. Whether the "
             'paper\'s 15-20 dB is reached is reported above, not tuned for.', '']
     return out
 
