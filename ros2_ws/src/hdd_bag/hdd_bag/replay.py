@@ -360,7 +360,10 @@ def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> 
                             'ts_s': float(ts_s)}
     for f in ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma'):
         p[f] = [float(v) for v in config[f]]
-    p.update(sigma=float(config['sigma']), law=str(config.get('law', 'descent')))
+    p.update(sigma=float(config['sigma']), law=str(config.get('law', 'descent')),
+             # the reading labels (bags from before issue 10 have none: the defaults)
+             width_reading=str(config.get('width_reading', '')),
+             input_unit=str(config.get('input_unit', 'um')))
     if run_id:
         p['run_id'] = run_id
     return ros_overrides(p)

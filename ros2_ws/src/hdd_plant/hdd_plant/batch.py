@@ -29,19 +29,15 @@ from __future__ import annotations
 import numpy as np
 
 from hdd_plant.flex import FlexDiscretisation
-from hdd_plant.model import (
-    _CB,
-    _CD,
-    _CVV,
-    _CYU,
-    _FC,
-    _K,
-    _KB,
-    _S0,
-    _SYU,
-    PlantParams,
-    VcmPlant,
-)
+from hdd_plant.model import GAIN_UM_S2_PER_V, PlantParams, VcmPlant, peng_law
+
+# The coefficients of the one statement of Peng's law (hdd_plant.model.PivotLaw); the switches
+# of bias and friction are this class's own (``params.disturbance``).
+_LAW = peng_law('full')
+_K = GAIN_UM_S2_PER_V
+_KB, _CB = _LAW.kb_um_s2, _LAW.cb_per_um
+_CYU, _SYU = _LAW.cyu_um_s2_per_um_v, _LAW.syu_um_s2_per_um_v
+_CVV, _FC, _CD, _S0 = _LAW.cvv_per_um, _LAW.fc_um_s2, _LAW.cd_per_s, _LAW.s0_um_s2
 
 __all__ = ['BatchVcmPlant']
 

@@ -47,20 +47,19 @@ from hdd_plant.flex import (
     flex_matrix,
 )
 from hdd_plant.model import (
-    BIAS_AMPLITUDE_V,
-    BIAS_SLOPE_PER_UM,
-    FRICTION_COULOMB_UM_S2,
-    FRICTION_VISCOUS_PER_S,
-    FRICTION_VV_PER_UM,
-    FRICTION_YU_UM_S2_PER_UM_V,
     GAIN_UM_S2_PER_V,
-    STATIC_UM_S2,
-    STATIC_YU_UM_S2_PER_UM_V,
+    PIVOT_SCALINGS,
+    PivotLaw,
+    peng_law,
 )
 
 __all__ = [
     'BENCHMARK_TS_S',
     'DEMAND_KINDS',
+    'DRIFT_FREQUENCIES_HZ',
+    'DRIFT_RMS_UM_S2',
+    'LDV_NOISE_PSD_UM2_PER_HZ',
+    'MEASUREMENTS',
     'MODE1_B2',
     'MODE1_ZETA',
     'NOISE_PSD_UM2_PER_HZ',
@@ -71,6 +70,7 @@ __all__ = [
     'SPINSTAND_GAIN_UM_S2_PER_V',
     'SPINSTAND_SECTIONS',
     'SPINSTAND_TS_S',
+    'TRACK_BIAS_UM_S2',
     'TRACK_PITCH_UM',
     'WINDAGE_PSD_UM2_S4_PER_HZ',
     'SpinDisk',
@@ -129,8 +129,24 @@ NOISE_PSD_UM2_PER_HZ = 2.0 * (1.5e-2 * TRACK_PITCH_UM) ** 2 * BENCHMARK_TS_S
 
 DEMAND_KINDS = ('none', 'sine', 'step')
 
-_KP = GAIN_UM_S2_PER_V
-
+MEASUREMENTS = ('pes', 'ldv')
+"""Position measurement models: 'pes' (the NSS benchmark's PES: head + run-out + demodulation
+noise) and 'ldv' (the paper's stand, footnote 10: a laser Doppler vibrometer reads the head in
+the lab frame, so neither the disk's run-out nor PES demodulation noise enters; only the LDV's
+noise floor does)."""
+# Polytec does not print a displacement noise floor for the OFV 3001 S we could cite; 1 nm rms
+# per 33 kHz sample (white) is an assumption, a quarter of the benchmark PES noise (4.3 nm).
+LDV_NOISE_PSD_UM2_PER_HZ = 2.0 * (1.0e-3) ** 2 * SPINSTAND_TS_S
+"""LDV noise floor (assumption, docs/spinstand.md): 1 nm rms at 33 kHz, one-sided um^2/Hz."""
+# Peng's flex-cable law (9) -0.02887 atan(0.5886 y_bar) V, at 1 um from its neutral point, as
+# acceleration at Peng's gain: the test track is not where the cable is neutral.
+TRACK_BIAS_UM_S2 = -GAIN_UM_S2_PER_V * 0.02887 * math.atan(0.5886 * 1.0)
+"""Quasi-static actuator bias at the test track (flex-cable preload), um/s^2 (-3.6e6;
+'torque' scaling; multiplied by K / 2.35e8 under 'volt')."""
+DRIFT_FREQUENCIES_HZ = (0.5, 1.1, 2.3, 4.7)
+"""Frequencies of the low-frequency torque drift (sum of sines, seeded phases), Hz."""
+DRIFT_RMS_UM_S2 = 0.1 * abs(TRACK_BIAS_UM_S2)
+"""RMS of the torque drift (assumption: 10 % of the track bias), um/s^2."""
 
 def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -148,114 +164,6 @@ def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> 
 # --------------------------------------------------------------------------------------------
 # Pivot with Peng's bias and stick-slip friction, scaled to this actuator
 # --------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class PivotLaw:
-    """Coefficients of Peng's pivot law (10)-(11), written as accelerations.
-
-    ``ydd_bar = ku + kb atan(cb y) - (|cyu y + cvv v^2| + fc) sign(v) - cd v`` while sliding,
-    with ``ku = K u + w`` and ``cyu = cyu_per_v u``; sticking while ``|T_e| <= T_s``,
-    ``T_e = ku + kb atan(cb y)``, ``T_s = syu |u0 y0| + s0``.
-
-    Parameters
-    ----------
-    bias, friction : bool
-        Which terms are modelled.
-    kb_um_s2 : float
-        Bias amplitude, um/s^2 (negative: restoring).
-    cb_per_um : float
-        Bias slope, 1/um.
-    cyu_um_s2_per_um_v, syu_um_s2_per_um_v : float
-        Input-position coupling of sliding friction and of T_s, um/s^2 per um per V.
-    cvv_per_um, fc_um_s2, cd_per_s, s0_um_s2 : float
-        v^2 term (1/um), Coulomb level (um/s^2), viscous coefficient (1/s), static offset
-        (um/s^2).
-    """
-
-    bias: bool
-    friction: bool
-    kb_um_s2: float
-    cb_per_um: float
-    cyu_um_s2_per_um_v: float
-    syu_um_s2_per_um_v: float
-    cvv_per_um: float = FRICTION_VV_PER_UM
-    fc_um_s2: float = FRICTION_COULOMB_UM_S2
-    cd_per_s: float = FRICTION_VISCOUS_PER_S
-    s0_um_s2: float = STATIC_UM_S2
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ('bias', 'friction'):
-                object.__setattr__(self, f.name, bool(v))
-            else:
-                object.__setattr__(self, f.name, _real(f.name, v))
-
-    def static_threshold(self, u0: float, y0: float) -> float:
-        """T_s = syu |u0 y0| + s0, um/s^2."""
-        return self.syu_um_s2_per_um_v * abs(u0 * y0) + self.s0_um_s2
-
-    def t_e(self, y: float, ku: float) -> float:
-        """Driving acceleration T_e (input, windage and bias), um/s^2."""
-        return ku + self.kb_um_s2 * math.atan(self.cb_per_um * y) if self.bias else ku
-
-    def acceleration(self, y: float, v: float, ku: float, cyu: float, s: float) -> float:
-        """Sliding acceleration in direction s (s = +-1), um/s^2."""
-        kb, cb = self.kb_um_s2, self.cb_per_um
-        if self.bias and self.friction:
-            return (ku + kb * math.atan(cb * y)
-                    - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s
-                    - self.cd_per_s * v)
-        if self.friction:
-            return ku - (abs(cyu * y + self.cvv_per_um * v * v) + self.fc_um_s2) * s \
-                - self.cd_per_s * v
-        if self.bias:
-            return ku + kb * math.atan(cb * y)
-        return ku
-
-
-PIVOT_SCALINGS = ('torque', 'volt')
-"""How Peng's bias and friction are carried over to an actuator of another gain K."""
-
-
-def peng_law(disturbance: str = 'full', gain_um_s2_per_v: float = GAIN_UM_S2_PER_V,
-             scaling: str = 'torque') -> PivotLaw:
-    """Peng's pivot law (10)-(11) carried over to an actuator of gain K.
-
-    Parameters
-    ----------
-    disturbance : str
-        One of :data:`hdd_common.scenario.DISTURBANCES` ('none', 'bias', 'friction', 'full').
-    gain_um_s2_per_v : float
-        K of the actuator, um/s^2 per V. At Peng's 2.35e8 both scalings give the coefficients
-        of :mod:`hdd_plant.model`.
-    scaling : str
-        'torque' (default): every bias and friction acceleration is Peng's (the same torque per
-        unit arm inertia); the input-coupled terms act on the Peng-equivalent input
-        u_p = u K / 2.35e8 (the same VCM torque), so their coefficients scale with K / 2.35e8.
-        'volt': f_V in volts is Peng's (bias and friction the same fraction of the drive
-        signal), i.e. every acceleration scales with K / 2.35e8.
-
-    Returns
-    -------
-    PivotLaw
-    """
-    if disturbance not in DISTURBANCES:
-        raise ValueError(f'disturbance must be one of {", ".join(DISTURBANCES)}, '
-                         f'got {disturbance!r}')
-    if scaling not in PIVOT_SCALINGS:
-        raise ValueError(f'scaling must be one of {", ".join(PIVOT_SCALINGS)}, '
-                         f'got {scaling!r}')
-    ratio = float(gain_um_s2_per_v) / _KP
-    acc = 1.0 if scaling == 'torque' else ratio
-    return PivotLaw(
-        bias=disturbance in ('bias', 'full'), friction=disturbance in ('friction', 'full'),
-        kb_um_s2=-GAIN_UM_S2_PER_V * BIAS_AMPLITUDE_V * acc, cb_per_um=BIAS_SLOPE_PER_UM,
-        cyu_um_s2_per_um_v=FRICTION_YU_UM_S2_PER_UM_V * ratio,
-        syu_um_s2_per_um_v=STATIC_YU_UM_S2_PER_UM_V * ratio,
-        cvv_per_um=FRICTION_VV_PER_UM * acc, fc_um_s2=FRICTION_COULOMB_UM_S2 * acc,
-        cd_per_s=FRICTION_VISCOUS_PER_S * acc, s0_um_s2=STATIC_UM_S2 * acc)
-
 
 def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: float,
                    ys: list, vs: list, i0: int) -> int:
@@ -310,20 +218,15 @@ def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: f
     cyu = law.cyu_um_s2_per_um_v * u
     fc = law.fc_um_s2
     if stuck:
-        te = law.t_e(y, ku)
-        if abs(te) > t_s:
-            s_new = 1.0 if te > 0.0 else -1.0
-            if abs(te) - (abs(cyu * y) + fc) > 0.0:
-                stuck, s = False, s_new
-            else:
-                t_s = law.static_threshold(u, y)
+        stuck, s_new, t_s = law.break_away(y, u, cyu, ku, t_s)
+        if not stuck:
+            s = s_new
     elif v == 0.0:
-        te = law.t_e(y, ku)
-        ts_new = law.static_threshold(u, y)
-        if abs(te) <= ts_new:
-            stuck, t_s = True, ts_new
+        stuck, s_new, ts_new = law.zero_velocity(y, u, ku)
+        if stuck:
+            t_s = ts_new
         else:
-            s = 1.0 if te > 0.0 else -1.0
+            s = s_new
     hh = 0.5 * h
     for i in range(i0 + 1, i0 + n + 1):
         if not stuck:
@@ -337,14 +240,13 @@ def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: f
                 t = -v / a if a != 0.0 else 0.0
                 y = y + t * (v + 0.5 * t * a)
                 zeros += 1
-                te = law.t_e(y, ku)
-                ts_new = law.static_threshold(u, y)
-                if abs(te) <= ts_new:
+                stk, s_new, ts_new = law.zero_velocity(y, u, ku)
+                if stk:
                     stuck, t_s, v = True, ts_new, 0.0
                 else:
-                    s = 1.0 if te > 0.0 else -1.0
+                    s = s_new
                     r = h - t
-                    a2 = te - (abs(cyu * y) + fc) * s
+                    a2 = law.t_e(y, ku) - (abs(cyu * y) + fc) * s
                     y = y + 0.5 * r * r * a2
                     v = r * a2
         ys[i] = y
@@ -456,7 +358,21 @@ class SpinStandParams:
     windage_psd_um2_s4_per_hz : float
         One-sided PSD of the windage acceleration, (um/s^2)^2/Hz.
     noise_psd_um2_per_hz : float
-        One-sided PSD of the measurement noise, um^2/Hz.
+        One-sided PSD of the PES measurement noise, um^2/Hz.
+    measurement : str
+        :data:`MEASUREMENTS`: 'pes' (default, the benchmark: run-out and PES noise in y) or
+        'ldv' (the paper's stand: y = head + LDV noise floor; ``rro`` then does not reach y).
+    ldv_noise_psd_um2_per_hz : float
+        One-sided PSD of the LDV noise floor, um^2/Hz ('ldv'; switched by ``noise``).
+    track_bias : bool
+        Quasi-static actuator bias at the test track (a constant torque), default off.
+    track_bias_um_s2 : float
+        Its level as an acceleration, um/s^2 (scaled like Peng's bias by ``pivot_scaling``).
+    drift : bool
+        Low-frequency torque drift (sum of sines at :data:`DRIFT_FREQUENCIES_HZ`, seeded
+        phases), default off.
+    drift_rms_um_s2 : float
+        Its RMS, um/s^2 (scaled like the track bias).
     """
 
     ts_s: float = SPINSTAND_TS_S
@@ -473,11 +389,17 @@ class SpinStandParams:
     rro_amplitudes_um: tuple[float, ...] = RRO_AMPLITUDES_UM
     windage_psd_um2_s4_per_hz: float = WINDAGE_PSD_UM2_S4_PER_HZ
     noise_psd_um2_per_hz: float = NOISE_PSD_UM2_PER_HZ
+    measurement: str = 'pes'
+    ldv_noise_psd_um2_per_hz: float = LDV_NOISE_PSD_UM2_PER_HZ
+    track_bias: bool = False
+    track_bias_um_s2: float = TRACK_BIAS_UM_S2
+    drift: bool = False
+    drift_rms_um_s2: float = DRIFT_RMS_UM_S2
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ('rro', 'windage', 'noise'):
+            if f.name in ('rro', 'windage', 'noise', 'track_bias', 'drift'):
                 if not isinstance(v, (bool, np.bool_)):
                     raise ValueError(f'{f.name} must be a bool, got {v!r}')
                 object.__setattr__(self, f.name, bool(v))
@@ -489,6 +411,12 @@ class SpinStandParams:
                 if v not in DISTURBANCES:
                     raise ValueError(
                         f'disturbance must be one of {", ".join(DISTURBANCES)}, got {v!r}')
+            elif f.name == 'measurement':
+                if v not in MEASUREMENTS:
+                    raise ValueError(
+                        f'measurement must be one of {", ".join(MEASUREMENTS)}, got {v!r}')
+            elif f.name == 'track_bias_um_s2':
+                object.__setattr__(self, f.name, _real(f.name, v))
             elif f.name == 'pivot_scaling':
                 if v not in PIVOT_SCALINGS:
                     raise ValueError(
@@ -524,8 +452,21 @@ class SpinStandParams:
 
     @property
     def noise_sigma_um(self) -> float:
-        """Per-sample standard deviation of the measurement noise, um."""
-        return math.sqrt(self.noise_psd_um2_per_hz / (2.0 * self.ts_s))
+        """Per-sample standard deviation of the measurement noise (PES or LDV), um."""
+        psd = self.noise_psd_um2_per_hz if self.measurement == 'pes' \
+            else self.ldv_noise_psd_um2_per_hz
+        return math.sqrt(psd / (2.0 * self.ts_s))
+
+    @property
+    def rro_in_measurement(self) -> bool:
+        """True if run-out enters y (switched on, and a PES measurement)."""
+        return self.rro and self.measurement == 'pes'
+
+    @property
+    def torque_scale(self) -> float:
+        """Factor of the track bias and drift levels: 1 ('torque'), K / 2.35e8 ('volt')."""
+        return 1.0 if self.pivot_scaling == 'torque' else \
+            self.gain_um_s2_per_v / GAIN_UM_S2_PER_V
 
     @property
     def rro_frequencies_hz(self) -> tuple[float, ...]:
@@ -555,7 +496,8 @@ class SpinDisk:
     def reset(self) -> None:
         """Restart the realisation: draw the RRO phases, rewind the noise streams."""
         p = self.params
-        rro_ss, wind_ss, noise_ss = np.random.SeedSequence(p.seed).spawn(3)
+        # A fourth child for the drift: spawn keys 0-2 (and so every earlier realisation) stay.
+        rro_ss, wind_ss, noise_ss, drift_ss = np.random.SeedSequence(p.seed).spawn(4)
         rng_rro = np.random.Generator(np.random.PCG64(rro_ss))
         self.phases = tuple(2.0 * math.pi * float(x) for x in
                             rng_rro.random(len(p.rro_amplitudes_um)))
@@ -563,10 +505,19 @@ class SpinDisk:
         self._noise = np.random.Generator(np.random.PCG64(noise_ss))
         self._sw = p.windage_sigma_um_s2
         self._sn = p.noise_sigma_um
+        rng_drift = np.random.Generator(np.random.PCG64(drift_ss))
+        self.drift_phases = tuple(2.0 * math.pi * float(x) for x in
+                                  rng_drift.random(len(DRIFT_FREQUENCIES_HZ)))
+        scale = p.torque_scale
+        self._bias = p.track_bias_um_s2 * scale if p.track_bias else 0.0
+        # Equal amplitudes; the RMS of a sum of unit sines is sqrt(n / 2).
+        self._drift_a = (p.drift_rms_um_s2 * scale / math.sqrt(0.5 * len(DRIFT_FREQUENCIES_HZ))
+                         if p.drift else 0.0)
+        self._drift_w = tuple(2.0 * math.pi * f for f in DRIFT_FREQUENCIES_HZ)
 
     def rro_um(self, k: int) -> float:
         """Run-out r(k) = sum_h A_h sin(omega_h t_k + phi_h), um (0 when switched off)."""
-        if not self.params.rro:
+        if not self.params.rro_in_measurement:
             return 0.0
         t = k * self.params.ts_s
         r = 0.0
@@ -579,6 +530,20 @@ class SpinDisk:
         """Next windage acceleration w(k), um/s^2 (held over one sample)."""
         return self._sw * float(self._wind.standard_normal()) if self.params.windage else 0.0
 
+    def torque_um_s2(self, k: int) -> float:
+        """Torque disturbance of sample k as acceleration: windage w(k) (next draw) + track
+        bias + drift(t_k), um/s^2."""
+        w = self.windage_um_s2()
+        if self._bias != 0.0:
+            w = w + self._bias
+        if self._drift_a != 0.0:
+            t = k * self.params.ts_s
+            dr = 0.0
+            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
+                dr += math.sin(om * t + ph)
+            w = w + self._drift_a * dr
+        return w
+
     def noise_um(self) -> float:
         """Next measurement noise n(k), um."""
         return self._sn * float(self._noise.standard_normal()) if self.params.noise else 0.0
@@ -589,16 +554,26 @@ class SpinDisk:
         Returns
         -------
         rro_um, windage_um_s2, noise_um : ndarray, shape (n_steps,)
+            Run-out in y, torque disturbance (windage + track bias + drift, as
+            :meth:`torque_um_s2`), measurement noise.
         """
         p = self.params
         k = np.arange(n_steps)
         r = np.zeros(n_steps)
-        if p.rro:
+        if p.rro_in_measurement:
             t = k * p.ts_s
             for a, w, ph in zip(p.rro_amplitudes_um, self._omega, self.phases, strict=True):
                 r += a * np.sin(w * t + ph)
         w = self._sw * self._wind.standard_normal(n_steps) if p.windage else np.zeros(n_steps)
         n = self._sn * self._noise.standard_normal(n_steps) if p.noise else np.zeros(n_steps)
+        if self._bias != 0.0:
+            w = w + self._bias
+        if self._drift_a != 0.0:
+            t = k * p.ts_s
+            dr = np.zeros(n_steps)
+            for om, ph in zip(self._drift_w, self.drift_phases, strict=True):
+                dr += np.sin(om * t + ph)
+            w = w + self._drift_a * dr
         return r, w, n
 
 
@@ -718,7 +693,7 @@ class SpinStandPlant:
         u = float(u_v)
         if not math.isfinite(u):
             raise ValueError(f'u_v must be finite, got {u_v!r}')
-        w = self._disk.windage_um_s2()
+        w = self._disk.torque_um_s2(self._k)
         kg = self._k_gain
         st = self._state
         v_start = st[1]
