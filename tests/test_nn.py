@@ -119,7 +119,8 @@ def test_attributes_are_last_weights_and_basis():
     nn = RbfCompensator(cfg)
     run(nn, y, d)
     _, w_ref, s_ref = reference(cfg, y, d)
-    np.testing.assert_allclose(nn.weights_v, w_ref[-1], rtol=1e-14)
+    # 300 steps of summation in another order: rounding at 1e-14 relative, no more
+    np.testing.assert_allclose(nn.weights_v, w_ref[-1], rtol=1e-13)
     np.testing.assert_allclose(nn.basis, s_ref[-1], rtol=1e-15)
     w = nn.weights_v
     w[:] = 99.0  # a copy: the compensator is untouched
@@ -293,9 +294,9 @@ def test_table1_as_printed():
     assert TABLE1_NODES[5] == (0.0, 0.0, 200.0)
     assert {TABLE1_NODES[i][2] for i in (2, 3, 7, 8)} == {60.0}
     assert {TABLE1_NODES[i][2] for i in (1, 4, 6, 9)} == {35.0}
-    # The chosen width reading: the printed 20/sqrt(a) is 1/sigma in 1/um.
-    assert 1.0 / TABLE1_WIDTH_Y_UM == pytest.approx(20 / math.sqrt(17), rel=1e-15)
-    assert 1.0 / TABLE1_WIDTH_DY_UM == pytest.approx(20 / math.sqrt(5.17), rel=1e-15)
+    # The default width reading (DEFAULT_READING, docs/nn.md): the printed 20/sqrt(a), in um.
+    assert TABLE1_WIDTH_Y_UM == pytest.approx(20 / math.sqrt(17), rel=1e-15)
+    assert TABLE1_WIDTH_DY_UM == pytest.approx(20 / math.sqrt(5.17), rel=1e-15)
 
 
 def test_paper_sim_config():

@@ -43,12 +43,13 @@ def test_reading_sets_widths_gamma_and_labels(reading):
     assert (cfg.width_reading, cfg.input_unit) == (wr, unit)
 
 
-def test_named_config_is_unchanged_and_default_reading_is_literal():
+def test_named_config_follows_the_default_reading_literal():
     assert DEFAULT_READING == 'literal'
     cfg = named_config('table2-nodes235')
-    assert cfg.widths_y_um[0] == math.sqrt(17.0) / 20.0
-    assert cfg.widths_dy_um[0] == math.sqrt(5.17) / 20.0
-    assert (cfg.width_reading, cfg.input_unit) == ('', 'um')
+    assert cfg.widths_y_um[0] == 20.0 / math.sqrt(17.0)
+    assert cfg.widths_dy_um[0] == 20.0 / math.sqrt(5.17)
+    assert (cfg.width_reading, cfg.input_unit) == ('literal', 'um')
+    assert cfg == table1_config((2, 3, 5), name='table2-nodes235', reading='literal')
     assert WIDTH_READINGS['product'][1] / WIDTH_READINGS['product'][0] == pytest.approx(
         1.0 / math.sqrt(5.0), rel=1e-14)
 

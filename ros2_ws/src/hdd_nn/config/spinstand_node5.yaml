@@ -9,10 +9,10 @@ nn:
     ts_s: 3.0303030303030302e-05
     centers_y_um: [0.0]
     centers_dy_um: [0.0]
-    widths_y_um: [0.20615528128088303]
-    widths_dy_um: [0.11368817000902072]
+    widths_y_um: [4.85071250072666]
+    widths_dy_um: [8.79598994267085]
     gamma: [0.006060606060606061]
     sigma: 0.00012121212121212121
     law: 'descent'
-    width_reading: ''
+    width_reading: 'literal'
     input_unit: 'um'

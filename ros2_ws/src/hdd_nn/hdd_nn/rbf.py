@@ -375,14 +375,14 @@ results. The printed widths in um neither diverge nor contradict a printed numbe
 (docs/nn.md), so the literal text stands; the controller input is taken in um because Table 1
 prints its centres in um."""
 
-# named_config keeps the reading it has always used (the reciprocal one), bit for bit: the graph,
-# the Table 2 parameter files and recorded bags rely on it. Other readings: table1_config.
-TABLE1_WIDTH_Y_UM = WIDTH_READINGS['reciprocal'][0]
-"""Width sig_y of every Table 1 node in :func:`named_config`, um (0.206, reading
-'reciprocal')."""
-TABLE1_WIDTH_DY_UM = WIDTH_READINGS['reciprocal'][1]
-"""Width sig_dy of every Table 1 node in :func:`named_config`, um (0.114, reading
-'reciprocal')."""
+# named_config's Table 2 sets follow DEFAULT_READING (the graph, its parameter files and the
+# study agree); a bag carries its own numbers and labels. Other readings: table1_config.
+TABLE1_WIDTH_Y_UM = WIDTH_READINGS[READINGS[DEFAULT_READING][0]][0]
+"""Width sig_y of every Table 1 node in :func:`named_config`, um (4.85, the default
+reading)."""
+TABLE1_WIDTH_DY_UM = WIDTH_READINGS[READINGS[DEFAULT_READING][0]][1]
+"""Width sig_dy of every Table 1 node in :func:`named_config`, um (8.80, the default
+reading)."""
 
 TABLE1_SIGMA = 4.0 * TABLE1_TS_S
 """Forgetting factor of Section 6 (4 Ts, per sample)."""
@@ -494,5 +494,5 @@ def named_config(name: str) -> RbfConfig:
             ts_s=PAPER_SIM_TS_S,
         )
     if name in TABLE2_NODE_SETS:
-        return table1_config(TABLE2_NODE_SETS[name], name=name)
+        return table1_config(TABLE2_NODE_SETS[name], name=name, reading=DEFAULT_READING)
     raise ValueError(f'unknown RBF configuration {name!r}; known: {", ".join(CONFIG_NAMES)}')
