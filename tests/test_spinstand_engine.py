@@ -7,18 +7,14 @@ import dataclasses
 import numpy as np
 import pytest
 
+from hdd_controller.batch import BatchPid, BatchSos
 from hdd_controller.linear import PidController, PidParams, section6_controller
+from hdd_nn.batch import BatchRbf
 from hdd_nn.rbf import RbfCompensator, named_config
+from hdd_plant.batch import BatchSpinStand
 from hdd_plant.model import PlantParams, VcmPlant
 from hdd_plant.spinstand import SpinStandParams, SpinStandPlant, SpinStandScenario
-from hdd_studies.spinstand.engine import (
-    BatchPeng,
-    BatchPid,
-    BatchRbf,
-    BatchSos,
-    BatchSpinStand,
-    run_batch,
-)
+from hdd_studies.spinstand.engine import BatchPeng, run_batch
 from hdd_studies.spinstand.loops import batched_runs, nn_config, stepwise_run
 
 TS6 = 1.0 / 33000.0

@@ -23,8 +23,8 @@ from hdd_nn.rbf import (
     named_config,
     table1_config,
 )
+from hdd_plant.batch import BatchSpinStand
 from hdd_plant.spinstand import SpinDisk, SpinStandParams, SpinStandPlant
-from hdd_studies.spinstand.engine import BatchSpinStand
 from hdd_studies.spinstand.measure import dsa_spectrum, line_at, settle_time
 
 TS = 1.0 / 33000.0

@@ -26,10 +26,15 @@ samples; everything else is numpy on arrays of shape (n_runs,). Units: um, s, V,
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
+
 import numpy as np
 
+from hdd_common.batching import shared_or_array
 from hdd_plant.flex import FlexDiscretisation
-from hdd_plant.model import GAIN_UM_S2_PER_V, PlantParams, VcmPlant, peng_law
+from hdd_plant.model import GAIN_UM_S2_PER_V, PivotLaw, PlantParams, VcmPlant, peng_law
+from hdd_plant.spinstand import SPINSTAND_SECTIONS, SpinDisk, SpinStandParams, flex_matrix
 
 # The coefficients of the one statement of Peng's law (hdd_plant.model.PivotLaw); the switches
 # of bias and friction are this class's own (``params.disturbance``).
@@ -246,3 +251,267 @@ class BatchVcmPlant:
         v = np.where(stuck, 0.0, v)
         self.s, self.stuck, self.t_s = s, stuck, t_s
         return y, v
+
+
+# --------------------------------------------------------------------------------------------
+# The spin stand
+# --------------------------------------------------------------------------------------------
+
+def _sign(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0.0, 1.0, -1.0)
+
+
+def _acc_vec(law: PivotLaw, y, v, ku, cyu, s):
+    """Vectorised :meth:`PivotLaw.acceleration` (same operation order)."""
+    kb, cb = law.kb_um_s2, law.cb_per_um
+    if law.bias and law.friction:
+        return (ku + kb * np.arctan(cb * y)
+                - (np.abs(cyu * y + law.cvv_per_um * v * v) + law.fc_um_s2) * s
+                - law.cd_per_s * v)
+    if law.friction:
+        return ku - (np.abs(cyu * y + law.cvv_per_um * v * v) + law.fc_um_s2) * s \
+            - law.cd_per_s * v
+    if law.bias:
+        return ku + kb * np.arctan(cb * y)
+    return ku + 0.0 * y
+
+
+def _t_e_vec(law: PivotLaw, y, ku):
+    return ku + law.kb_um_s2 * np.arctan(law.cb_per_um * y) if law.bias else ku
+
+
+# --------------------------------------------------------------------------------------------
+# Plants
+# --------------------------------------------------------------------------------------------
+
+_LAW_COEFFICIENTS = ('kb_um_s2', 'cb_per_um', 'cyu_um_s2_per_um_v', 'syu_um_s2_per_um_v',
+                     'cvv_per_um', 'fc_um_s2', 'cd_per_s', 's0_um_s2')
+
+
+class _LawVec:
+    """The coefficients of one :class:`PivotLaw` per run: a float where every run shares it,
+    else an array of shape (n_runs,). Same attribute names, so :func:`_acc_vec` takes either.
+    """
+
+    def __init__(self, laws: Sequence[PivotLaw]) -> None:
+        self.bias, self.friction = laws[0].bias, laws[0].friction
+        for name in _LAW_COEFFICIENTS:
+            vals = [getattr(law, name) for law in laws]
+            setattr(self, name, vals[0] if all(v == vals[0] for v in vals)
+                    else np.array(vals))
+        self.per_run = any(isinstance(getattr(self, n), np.ndarray) for n in _LAW_COEFFICIENTS)
+
+    def take(self, idx: np.ndarray) -> _LawVec:
+        """The coefficients of runs ``idx`` (self if every run shares them)."""
+        if not self.per_run:
+            return self
+        out = object.__new__(_LawVec)
+        out.bias, out.friction, out.per_run = self.bias, self.friction, True
+        for name in _LAW_COEFFICIENTS:
+            setattr(out, name, _at(getattr(self, name), idx))
+        return out
+
+
+def _at(x, idx: np.ndarray):
+    """x[idx] of a per-run array, x itself if shared (a float)."""
+    return x[idx] if isinstance(x, np.ndarray) else x
+
+
+_DISK_FIELDS = tuple(f.name for f in dataclasses.fields(SpinStandParams)
+                     if f.name not in ('gain_um_s2_per_v', 'disturbance', 'substeps'))
+
+
+def _disk_key(p: SpinStandParams) -> tuple:
+    """What :class:`SpinDisk` draws from: every field but the integration's, and K only
+    through the torque scale."""
+    return tuple(getattr(p, f) for f in _DISK_FIELDS) + (p.torque_scale,)
+
+
+class BatchSpinStand:
+    """Vectorised :class:`~hdd_plant.spinstand.SpinStandPlant` for runs of one structure.
+
+    Parameters
+    ----------
+    params : sequence of SpinStandParams, length n_runs
+        One per run. All must share ts_s, substeps, disturbance, pivot scaling and delay (the
+        structure of the integration); seeds, disturbance switches, amplitudes, the
+        measurement and the gain K (with the law coefficients that scale with it) may differ.
+    n_steps : int
+        Samples the runs will be advanced (the disturbance sequences are drawn up front).
+    """
+
+    def __init__(self, params: Sequence[SpinStandParams], n_steps: int) -> None:
+        params = list(params)
+        if not params:
+            raise ValueError('need at least one run')
+        p0 = params[0]
+        shared = ('ts_s', 'substeps', 'disturbance', 'pivot_scaling', 'delay_s')
+        for p in params[1:]:
+            for name in shared:
+                if getattr(p, name) != getattr(p0, name):
+                    raise ValueError(f'all runs must share {name}; got {getattr(p, name)!r} '
+                                     f'and {getattr(p0, name)!r}')
+        self.params = params
+        self.n_runs = len(params)
+        self.n_steps = int(n_steps)
+        self.ts_s = p0.ts_s
+        self._kg = shared_or_array([p.gain_um_s2_per_v for p in params])
+        laws = {}
+        for p in params:
+            g = p.gain_um_s2_per_v
+            if g not in laws:
+                laws[g] = peng_law(p0.disturbance, g, p0.pivot_scaling)
+        self._law = _LawVec([laws[p.gain_um_s2_per_v] for p in params])
+        self._law_at = self._law.take
+        self._n1, self._h1, self._n2, self._h2 = p0.pieces
+        pieces = (self._h1,) * self._n1 + (self._h2,) * self._n2
+        self._mat_t = np.ascontiguousarray(flex_matrix(SPINSTAND_SECTIONS, pieces).T)
+        self._nx = self._mat_t.shape[1] - 1
+        self._m = self._n1 + self._n2
+        self._delay = p0.delay_s
+        # Sample-major (n_steps + 1, n_runs): a sample's row is contiguous. One draw of
+        # n_steps + 1 samples per run: its first n_steps torque values are those of a draw of
+        # n_steps (the streams are sequential), so this equals SpinStandPlant's sequence.
+        # Runs that differ only in K (readings of the input unit, 'torque' scaling) or not at
+        # all (configurations meeting the same realisation) share one draw.
+        n = self.n_steps + 1
+        draws: dict[tuple, int] = {}
+        idx = np.empty(self.n_runs, dtype=int)
+        for i, p in enumerate(params):
+            idx[i] = draws.setdefault(_disk_key(p), len(draws))
+        seqs = np.empty((3, n, len(draws)))
+        done = set()
+        for i, p in enumerate(params):
+            j = int(idx[i])
+            if j not in done:
+                done.add(j)
+                seqs[0, :, j], seqs[1, :, j], seqs[2, :, j] = SpinDisk(p).sequences(n)
+        self._rro, self._wind, self._noise = (np.ascontiguousarray(q[:, idx]) for q in seqs)
+        self.reset()
+
+    def reset(self) -> None:
+        """Every run at rest at the origin (stuck with friction), sample index 0."""
+        n = self.n_runs
+        law = self._law
+        self.y_pivot = np.zeros(n)
+        self.v_pivot = np.zeros(n)
+        self.s = np.ones(n)
+        self.stuck = np.full(n, law.friction)
+        self.t_s = np.zeros(n) + (law.syu_um_s2_per_um_v * abs(0.0 * 0.0) + law.s0_um_s2)
+        self._z = np.zeros((n, self._nx + 2 * (self._m + 1)))
+        self._u_prev = np.zeros(n)
+        self.head = np.zeros(n)
+        self.f_true = np.zeros(n)
+        self.zeros = 0
+        self.k = 0
+
+    @property
+    def y_um(self) -> np.ndarray:
+        """Measured y(k) of every run, shape (n_runs,), um."""
+        k = self.k
+        return self.head + self._rro[k] + self._noise[k]
+
+    def _interval(self, u, ku, n, h, i0) -> None:
+        law = self._law
+        z = self._z
+        nx, m1 = self._nx, self._m + 1
+        y, v, s, stuck, t_s = self.y_pivot, self.v_pivot, self.s, self.stuck, self.t_s
+        hh = 0.5 * h
+        if not law.friction:
+            for i in range(i0 + 1, i0 + n + 1):
+                a0 = _acc_vec(law, y, v, ku, 0.0, 1.0)
+                a = _acc_vec(law, y + hh * v, v + hh * a0, ku, 0.0, 1.0)
+                y = y + h * (v + 0.5 * h * a)
+                v = v + h * a
+                z[:, nx + i] = y
+                z[:, nx + m1 + i] = v
+            self.y_pivot, self.v_pivot = y, v
+            return
+        cyu = law.cyu_um_s2_per_um_v * u
+        fc = law.fc_um_s2
+        syu, s0 = law.syu_um_s2_per_um_v, law.s0_um_s2
+        if stuck.any():
+            te = _t_e_vec(law, y, ku)
+            ate = np.abs(te)
+            brk = stuck & (ate > t_s)
+            unstick = brk & (ate - (np.abs(cyu * y) + fc) > 0.0)
+            restick = brk & ~unstick
+            s = np.where(unstick, _sign(te), s)
+            t_s = np.where(restick, syu * np.abs(u * y) + s0, t_s)
+            stuck = stuck & ~unstick
+            at_rest = ~self.stuck & (v == 0.0)
+        else:
+            at_rest = v == 0.0
+        if at_rest.any():
+            te = _t_e_vec(law, y, ku)
+            tsn = syu * np.abs(u * y) + s0
+            stk = at_rest & (np.abs(te) <= tsn)
+            t_s = np.where(stk, tsn, t_s)
+            s = np.where(at_rest & ~stk, _sign(te), s)
+            stuck = stuck | stk
+        any_stuck = bool(stuck.any())
+        for i in range(i0 + 1, i0 + n + 1):
+            a0 = _acc_vec(law, y, v, ku, cyu, s)
+            a = _acc_vec(law, y + hh * v, v + hh * a0, ku, cyu, s)
+            v1 = v + h * a
+            fwd = v1 * s > 0.0
+            y_new = y + h * (v + 0.5 * h * a)  # sliding on; stuck runs and events below
+            v_new = v1
+            if any_stuck:
+                np.copyto(y_new, y, where=stuck)
+                np.copyto(v_new, v, where=stuck)
+                ev = np.flatnonzero(~(fwd | stuck))
+            else:
+                ev = np.flatnonzero(~fwd)
+            if ev.size:  # velocity zeros inside the sub-step: the few runs where they occur
+                lw = self._law_at(ev)
+                ye0, ve, ae = y[ev], v[ev], a[ev]
+                ue, kue, cyue = _at(u, ev), _at(ku, ev), _at(cyu, ev)
+                with np.errstate(divide='ignore', invalid='ignore'):
+                    t = np.where(ae != 0.0, -ve / ae, 0.0)
+                ye = ye0 + t * (ve + 0.5 * t * ae)
+                te = _t_e_vec(lw, ye, kue)
+                tsn = lw.syu_um_s2_per_um_v * np.abs(ue * ye) + lw.s0_um_s2
+                stk = np.abs(te) <= tsn
+                s_e = _sign(te)
+                r = h - t
+                a2 = te - (np.abs(cyue * ye) + lw.fc_um_s2) * s_e
+                y_new[ev] = np.where(stk, ye, ye + 0.5 * r * r * a2)
+                v_new[ev] = np.where(stk, 0.0, r * a2)
+                s = s.copy()
+                s[ev] = np.where(stk, s[ev], s_e)
+                t_s = t_s.copy()
+                t_s[ev] = np.where(stk, tsn, t_s[ev])
+                stuck = stuck.copy()
+                stuck[ev] = stuck[ev] | stk
+                any_stuck = any_stuck or bool(stk.any())
+                self.zeros += int(ev.size)
+            y, v = y_new, v_new
+            z[:, nx + i] = y
+            z[:, nx + m1 + i] = v
+        self.y_pivot, self.v_pivot, self.s, self.stuck, self.t_s = y, v, s, stuck, t_s
+
+    def step(self, u_v: np.ndarray) -> None:
+        """Apply u(k) of every run (shape (n_runs,), V) and advance to k + 1."""
+        if self.k >= self.n_steps:
+            raise IndexError(f'all {self.n_steps} drawn samples are used')
+        u = np.asarray(u_v, dtype=float)
+        w = self._wind[self.k]
+        kg = self._kg
+        v_start = self.v_pivot
+        nx, m1 = self._nx, self._m + 1
+        z = self._z
+        z[:, nx] = self.y_pivot
+        z[:, nx + m1] = self.v_pivot
+        if self._n1:
+            self._interval(self._u_prev, kg * self._u_prev + w, self._n1, self._h1, 0)
+        self._interval(u, kg * u + w, self._n2, self._h2, self._n1)
+        out = z @ self._mat_t
+        z[:, :nx] = out[:, :nx]
+        self.head = out[:, nx].copy()
+        if self._law.bias or self._law.friction:
+            ts = self.ts_s
+            u_mean = (self._delay * self._u_prev + (ts - self._delay) * u) / ts
+            self.f_true = (self.v_pivot - v_start) / (kg * ts) - u_mean - w / kg
+        self._u_prev = u
+        self.k += 1

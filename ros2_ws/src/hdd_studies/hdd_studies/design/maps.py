@@ -80,10 +80,12 @@ def section5_performance(config: RbfConfig, gammas: np.ndarray, sigmas: np.ndarr
     """
     import dataclasses
 
+    from hdd_controller.batch import BatchPid
     from hdd_controller.linear import PidController, PidParams
+    from hdd_nn.batch import BatchRbf
     from hdd_plant.batch import BatchVcmPlant
     from hdd_plant.model import PlantParams
-    from hdd_studies.spinstand.engine import BatchPid, BatchRbf, run_batch
+    from hdd_studies.spinstand.engine import run_batch
 
     ts = 1e-4
     g0 = max(config.gamma)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdd_common.trace import Trace
+from hdd_controller.batch import BatchPid, BatchSos
 from hdd_controller.linear import (
     SECTION6_ZPK,
     PidController,
@@ -31,6 +32,7 @@ from hdd_controller.linear import (
     SosController,
     section6_controller,
 )
+from hdd_nn.batch import BatchRbf
 from hdd_nn.rbf import (
     PAPER_SIM_TS_S,
     TABLE1_NODES,
@@ -39,6 +41,7 @@ from hdd_nn.rbf import (
     RbfConfig,
     named_config,
 )
+from hdd_plant.batch import BatchSpinStand
 from hdd_plant.flex import GR_SECTIONS
 from hdd_plant.model import GAIN_UM_S2_PER_V, PlantParams, VcmPlant
 from hdd_plant.spinstand import (
@@ -53,14 +56,7 @@ from hdd_plant.spinstand import (
     zoh_frequency_response,
     zoh_model,
 )
-from hdd_studies.spinstand.engine import (
-    BatchPeng,
-    BatchPid,
-    BatchRbf,
-    BatchSos,
-    BatchSpinStand,
-    run_batch,
-)
+from hdd_studies.spinstand.engine import BatchPeng, run_batch
 
 __all__ = ['LOOPS', 'S5_CONFIGS', 'S5_SCALE', 'LoopSpec', 'batched_runs', 'nn_config',
            's5_config', 'stepwise_run']
