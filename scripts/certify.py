@@ -22,10 +22,9 @@ import sys
 from pathlib import Path
 
 from hdd_common.cli import OneLineParser, check_output_path
-from hdd_nn.rbf import CONFIG_NAMES
+from hdd_nn.rbf import CONFIG_NAMES, resolve_config
 from hdd_studies.design.certificate import certify, fit_ideal_weights, reference_run
 from hdd_studies.design.loops import LOOP_NAMES, build_loop
-from hdd_studies.spinstand.loops import S5_CONFIGS, nn_config
 
 
 def _sigma(text: str) -> float:
@@ -51,7 +50,7 @@ def _fmt(v) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog='certify.py', description=__doc__.split('\n\n')[0])
     p.add_argument('--loop', choices=LOOP_NAMES, required=True)
-    p.add_argument('--nn', choices=(*CONFIG_NAMES, *S5_CONFIGS), required=True,
+    p.add_argument('--nn', choices=CONFIG_NAMES, required=True,
                    help='add-on configuration (node set, Gamma, sigma)')
     p.add_argument('--sigma', type=_sigma, help="forgetting factor per sample (default: the "
                    "configuration's)")
@@ -66,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     check_output_path(p, '--json', args.json)
     if args.trace is not None and not args.trace.is_file():
         p.error(f'--trace {str(args.trace)!r}: no such file')
-    cfg = nn_config(args.nn)
+    cfg = resolve_config(args.nn)
     if args.law is not None:
         cfg = dataclasses.replace(cfg, law=args.law)
     loop = build_loop(args.loop)

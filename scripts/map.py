@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
-from hdd_nn.rbf import CONFIG_NAMES
+from hdd_nn.rbf import CONFIG_NAMES, resolve_config
 from hdd_studies.design.loops import LOOP_NAMES, build_loop
 from hdd_studies.design.maps import (
     grid_axes,
@@ -32,7 +32,6 @@ from hdd_studies.design.maps import (
     section6_performance,
     stability_maps,
 )
-from hdd_studies.spinstand.loops import S5_CONFIGS, nn_config
 
 LABELS = {
     'settling_time_s': ('2 % settling time of a 1 um step (ms)', 1e3),
@@ -95,14 +94,14 @@ def _jsonable(a):
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog='map.py', description=__doc__.split('\n\n')[0])
     p.add_argument('--loop', choices=LOOP_NAMES, required=True)
-    p.add_argument('--nn', choices=(*CONFIG_NAMES, *S5_CONFIGS), required=True)
+    p.add_argument('--nn', choices=CONFIG_NAMES, required=True)
     p.add_argument('--grid', type=_grid, default=40, metavar='N', help='N x N cells (40)')
     p.add_argument('--out', type=Path, required=True, metavar='DIR')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the grid as JSON')
     args = p.parse_args(argv)
     check_output_dir(p, '--out', args.out)
     check_output_path(p, '--json', args.json)
-    cfg = nn_config(args.nn)
+    cfg = resolve_config(args.nn)
     loop = build_loop(args.loop)
     gammas, sigmas = grid_axes(cfg, args.grid)
     t0 = time.perf_counter()

@@ -15,11 +15,11 @@ from rosbag_helpers import PY, start, stop
 from hdd_bag import bag as hbag
 from hdd_common.metrics import step_metrics
 from hdd_common.scenario import StepScenario
-from hdd_nn.rbf import named_config
+from hdd_nn.rbf import named_config, resolve_config
 from hdd_plant.spinstand import SpinStandScenario
 from hdd_studies import analysis
 from hdd_studies.section5 import graph_study
-from hdd_studies.section5.loop import make_nn_config, simulate, trace_metrics
+from hdd_studies.section5.loop import simulate, trace_metrics
 from hdd_studies.section5.reproduction import CASES, run_study
 from hdd_studies.spinstand.loops import stepwise_run
 from hdd_studies.spinstand.measure import error_rejection_db, first_harmonic
@@ -30,7 +30,7 @@ PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
 def _bag(path, sc):
     tr = simulate(sc)
-    hbag.write_trace_bag(path, tr, sc, make_nn_config(sc.nn, sc.ts_s))
+    hbag.write_trace_bag(path, tr, sc, resolve_config(sc.nn))
     return tr
 
 

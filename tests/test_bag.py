@@ -19,10 +19,10 @@ from hdd_common.describe import config_to_json, to_jsonable
 from hdd_common.ros import message_type
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns, step_to_sec_nanosec
-from hdd_nn.rbf import named_config
+from hdd_nn.rbf import named_config, resolve_config
 from hdd_plant.model import PlantParams
 from hdd_plant.spinstand import SpinStandScenario
-from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_studies.section5.loop import simulate
 from hdd_studies.spinstand.loops import stepwise_run
 
 TRACE_FIELDS = ('step', 't', 'y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat', 'pivot',
@@ -36,7 +36,7 @@ def nn_run(tmp_path_factory):
     sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.02)
     tr = simulate(sc)
     path = tmp_path_factory.mktemp('bags') / 'nn_run'
-    hbag.write_trace_bag(path, tr, sc, make_nn_config(sc.nn, sc.ts_s), run_id='run-1')
+    hbag.write_trace_bag(path, tr, sc, resolve_config(sc.nn), run_id='run-1')
     return sc, tr, path
 
 

@@ -21,7 +21,8 @@ from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, step_to_ns
-from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_nn.rbf import resolve_config
+from hdd_studies.section5.loop import simulate
 
 SCRIPTS = REPO / 'scripts'
 TS_S = 1e-4
@@ -40,11 +41,11 @@ from hdd_common import topics as tp, wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, step_to_ns, step_to_sec_nanosec
 from hdd_bag import bag as hbag
-from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_studies.section5.loop import simulate
 sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.2)
 bag, chunk_s, kill_at = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
 tr = simulate(sc)
-msgs, desc = hbag.describe_run(sc, make_nn_config(sc.nn, sc.ts_s), run_id='killed')
+msgs, desc = hbag.describe_run(sc, resolve_config(sc.nn), run_id='killed')
 w = hbag.RunBagWriter(bag, desc, recorder='test child', chunk_duration_s=chunk_s).open()
 for name, data in msgs:
     w.write_raw(name, data)
@@ -125,7 +126,7 @@ def test_a_sigkilled_writer_loses_at_most_the_open_chunk(killed):
         assert rec.run['status'] == 'recovered' and rec.run['samples'] == r.samples
         assert rec.run['expected_samples'] == SCENARIO.n_steps
         assert rec.run_id == 'killed' and rec.scenario == SCENARIO
-        assert rec.nn_config == make_nn_config(SCENARIO.nn, SCENARIO.ts_s)
+        assert rec.nn_config == resolve_config(SCENARIO.nn)
         assert hbag.check_run(rec) == []
         n = len(rec.trace.y)
         assert n == r.samples
@@ -143,7 +144,7 @@ def test_chunks_are_bounded_in_simulated_time(tmp_path):
     """Every chunk of a finalised bag spans less than chunk_duration_s of log time."""
     tr = simulate(SCENARIO)
     path = tmp_path / 'b'
-    hbag.write_trace_bag(path, tr, SCENARIO, make_nn_config(SCENARIO.nn, TS_S))
+    hbag.write_trace_bag(path, tr, SCENARIO, resolve_config(SCENARIO.nn))
     with open(hbag.mcap_file(path), 'rb') as fh:
         idx = make_reader(fh).get_summary().chunk_indexes
     span = [c.message_end_time - c.message_start_time for c in idx]
@@ -201,10 +202,10 @@ def test_bag_py_recover_and_info(killed):
 def test_compressed_bags_read_with_both_readers(tmp_path, compression):
     sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.03)
     tr = simulate(sc)
-    msgs, desc = hbag.describe_run(sc, make_nn_config(sc.nn, sc.ts_s), run_id='z')
+    msgs, desc = hbag.describe_run(sc, resolve_config(sc.nn), run_id='z')
     path = tmp_path / 'z'
     ref_path = tmp_path / 'ref'
-    hbag.write_trace_bag(ref_path, tr, sc, make_nn_config(sc.nn, sc.ts_s), run_id='z')
+    hbag.write_trace_bag(ref_path, tr, sc, resolve_config(sc.nn), run_id='z')
     with hbag.RunBagWriter(path, desc, compression=compression,
                            chunk_duration_s=0.005) as w:
         for name, data in msgs:

@@ -23,7 +23,8 @@ from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns
-from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_nn.rbf import resolve_config
+from hdd_studies.section5.loop import simulate
 
 READERS = (hbag.read_bag, hbag.read_bag_mcap)
 SCENARIO = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.1)  # 1000 samples
@@ -39,7 +40,7 @@ def bags(tmp_path_factory):
     """The in-process run written unsplit, split by size and split by duration."""
     tmp = tmp_path_factory.mktemp('split')
     tr = simulate(SCENARIO)
-    cfg = make_nn_config(SCENARIO.nn, SCENARIO.ts_s)
+    cfg = resolve_config(SCENARIO.nn)
     out = {}
     for name, split in (('unsplit', {}), *SPLITS.items()):
         out[name] = hbag.write_trace_bag(tmp / name, tr, SCENARIO, cfg, run_id='split',
@@ -145,7 +146,7 @@ def _write_until(path, tr, desc, crash_at, copy_to, counts_at, **split):
     ts = SCENARIO.ts_s
     want = {}
     with hbag.RunBagWriter(path, desc, chunk_duration_s=CHUNK_S, **split) as w:
-        for name, data in hbag.describe_run(SCENARIO, make_nn_config(SCENARIO.nn, ts),
+        for name, data in hbag.describe_run(SCENARIO, resolve_config(SCENARIO.nn),
                                             run_id='split')[0]:
             w.write_raw(name, data)
         w.flush()
@@ -174,7 +175,7 @@ def test_an_unfinished_split_bag_is_recovered_whole_files_and_whole_chunks(tmp_p
     """The image of a split bag mid-run: complete files and a cut one; recovered, every
     sample of every closed chunk, the counts as of the last closed chunk."""
     tr = simulate(SCENARIO)
-    _, desc = hbag.describe_run(SCENARIO, make_nn_config(SCENARIO.nn, SCENARIO.ts_s),
+    _, desc = hbag.describe_run(SCENARIO, resolve_config(SCENARIO.nn),
                                 run_id='split')
     crash_at = 734  # in the middle of a chunk, in the fourth or a later file
     per_chunk = round(CHUNK_S / SCENARIO.ts_s)

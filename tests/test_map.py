@@ -7,16 +7,16 @@ import json
 import numpy as np
 import pytest
 
+from hdd_nn.rbf import resolve_config
 from hdd_studies.design.certificate import fdi_certified, max_certified_gamma
 from hdd_studies.design.loops import build_loop
 from hdd_studies.design.maps import grid_axes, section5_performance, stability_maps
-from hdd_studies.spinstand.loops import nn_config
 
 
 @pytest.mark.parametrize('loop_name, nn', [('section5', 'paper-sim'),
                                            ('section6', 'table2-nodes235')])
 def test_stability_map_matches_the_certificate(loop_name, nn):
-    loop, cfg = build_loop(loop_name), nn_config(nn)
+    loop, cfg = build_loop(loop_name), resolve_config(nn)
     gammas, sigmas = grid_axes(cfg, 4)
     st = stability_maps(loop, cfg, gammas, sigmas)
     assert st['spectral_radius'].shape == st['certified'].shape == (4, 4)
@@ -37,7 +37,7 @@ def test_section5_cells_are_the_single_runs():
     from hdd_common.scenario import StepScenario
     from hdd_studies.section5.loop import simulate
 
-    cfg = nn_config('paper-sim')
+    cfg = resolve_config('paper-sim')
     gammas = np.array([1e-3, 0.015])
     sigmas = np.array([1e-6])
     perf = section5_performance(cfg, gammas, sigmas, duration_s=0.02)

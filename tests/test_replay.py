@@ -37,7 +37,7 @@ from hdd_common.ros import message_type, qos_for
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_nn.rbf import named_config
-from hdd_studies.section5.loop import make_nn_config, simulate
+from hdd_studies.section5.loop import simulate
 
 REPLAY = [PY, 'scripts/replay.py']
 ANALYZE = [PY, 'scripts/analyze.py']
@@ -55,7 +55,7 @@ def nn_bag(tmp_path_factory):
     sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.03)
     tr = simulate(sc)
     path = tmp_path_factory.mktemp('replay') / 'nn_run'
-    hbag.write_trace_bag(path, tr, sc, make_nn_config(sc.nn, sc.ts_s), run_id='source-run')
+    hbag.write_trace_bag(path, tr, sc, resolve_config(sc.nn), run_id='source-run')
     return sc, tr, path
 
 
@@ -321,7 +321,7 @@ def test_a_drive_that_fails_mid_run_leaves_a_bag_that_says_so(domain, tmp_path):
     'error', and the analysis refuses it with one line."""
     sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.5)  # 5000 samples
     src = tmp_path / 'src'
-    hbag.write_trace_bag(src, simulate(sc), sc, make_nn_config(sc.nn, sc.ts_s))
+    hbag.write_trace_bag(src, simulate(sc), sc, resolve_config(sc.nn))
     cfg = to_jsonable(named_config('paper-sim'))
     node = start(nn_node_command(cfg, sc.ts_s, timeout_s=60.0))
     listener = Listener()

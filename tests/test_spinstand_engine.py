@@ -10,12 +10,12 @@ import pytest
 from hdd_controller.batch import BatchPid, BatchSos
 from hdd_controller.linear import PidController, PidParams, section6_controller
 from hdd_nn.batch import BatchRbf
-from hdd_nn.rbf import RbfCompensator, named_config
+from hdd_nn.rbf import RbfCompensator, named_config, resolve_config
 from hdd_plant.batch import BatchSpinStand
 from hdd_plant.model import PlantParams, VcmPlant
 from hdd_plant.spinstand import SpinStandParams, SpinStandPlant, SpinStandScenario
 from hdd_studies.spinstand.engine import BatchPeng, run_batch
-from hdd_studies.spinstand.loops import batched_runs, nn_config, stepwise_run
+from hdd_studies.spinstand.loops import batched_runs, stepwise_run
 
 TS6 = 1.0 / 33000.0
 # numpy's arctan/exp may differ from math's in the last bit; the loops stay within this.
@@ -47,7 +47,7 @@ def test_section6_batch_equals_step_by_step_through_stick_slip():
           for d, a, s in (('none', 0.0, 1), ('sine', 0.02, 2), ('step', 0.05, 3))]
     plant = BatchSpinStand([s.plant_params() for s in sc], sc[0].n_steps)
     out = run_batch(plant, BatchSos(section6_controller(), 3),
-                    BatchRbf([nn_config('table2-node5')] * 3), _demand(sc),
+                    BatchRbf([resolve_config('table2-node5')] * 3), _demand(sc),
                     record=('y', 'pivot'))
     assert plant.zeros > 10
     for i, s in enumerate(sc):

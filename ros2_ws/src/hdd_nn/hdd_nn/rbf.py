@@ -27,9 +27,14 @@ __all__ = [
     'DEFAULT_READING',
     'INPUT_UNITS',
     'LAWS',
-    'READINGS',
+    'NO_NN',
+    'NonFiniteError',
     'PAPER_SIM_GAMMA',
     'PAPER_SIM_TS_S',
+    'READINGS',
+    'RbfCompensator',
+    'RbfConfig',
+    'S5_CONFIGS',
     'TABLE1_NODES',
     'TABLE1_SIGMA',
     'TABLE1_TS_S',
@@ -37,10 +42,9 @@ __all__ = [
     'TABLE1_WIDTH_Y_UM',
     'TABLE2_NODE_SETS',
     'WIDTH_READINGS',
-    'NonFiniteError',
-    'RbfCompensator',
-    'RbfConfig',
     'named_config',
+    'resolve_config',
+    's5_config',
     'table1_config',
 ]
 
@@ -408,8 +412,54 @@ TABLE2_NODE_SETS: dict[str, tuple[int, ...]] = {
 }
 """The node combinations of Table 2, by configuration name."""
 
-CONFIG_NAMES: tuple[str, ...] = ('paper-sim', *TABLE2_NODE_SETS)
-"""Names accepted by :func:`named_config`."""
+S5_SCALE = 0.5
+"""Centre scale Table 1 -> Section 5: nodes 2, 3 land on the (14) centres +-0.167, +-0.033 um."""
+S5_WIDTHS_UM = (0.158, 0.0707)
+"""Section 5.1 widths sig_y, sig_dy, um."""
+S5_SIGMA = 0.01 * PAPER_SIM_TS_S
+"""Section 5.1 forgetting factor (0.01 Ts)."""
+
+S5_CONFIGS: dict[str, tuple[int, ...]] = {
+    's5-node5': (5,),
+    's5-nodes145': (1, 4, 5),
+    's5-all9': (1, 2, 3, 4, 5, 6, 7, 8, 9),
+}
+"""Section 5 analogues of the Table 2 sets (nodes 2,3,5 is 'paper-sim' itself)."""
+
+
+def s5_config(nodes: Sequence[int], name: str) -> RbfConfig:
+    """A Table 1 node subset laid out over the Section 5 loop's operating range.
+
+    Centres are Table 1's times :data:`S5_SCALE`, widths and sigma those of Section 5.1, and
+    Gamma_ii the Table 1 multiplier times Ts = 1e-4 s (as :data:`PAPER_SIM_GAMMA`).
+
+    Parameters
+    ----------
+    nodes : sequence of int
+        Table 1 node numbers.
+    name : str
+        Configuration label.
+
+    Returns
+    -------
+    RbfConfig
+    """
+    rows = [TABLE1_NODES[n] for n in nodes]
+    n = len(rows)
+    return RbfConfig(
+        centers_y_um=tuple(S5_SCALE * r[0] for r in rows),
+        centers_dy_um=tuple(S5_SCALE * r[1] for r in rows),
+        widths_y_um=(S5_WIDTHS_UM[0],) * n, widths_dy_um=(S5_WIDTHS_UM[1],) * n,
+        gamma=tuple(r[2] * PAPER_SIM_TS_S for r in rows), sigma=S5_SIGMA, name=name,
+        ts_s=PAPER_SIM_TS_S)
+
+
+CONFIG_NAMES: tuple[str, ...] = ('paper-sim', *TABLE2_NODE_SETS, *S5_CONFIGS)
+"""Names accepted by :func:`named_config`: the one registry of NN configurations that every
+node, script, study and the recorder resolve names in."""
+
+NO_NN = ('off', 'linear')
+"""Names that mean "no add-on" (a scenario's ``nn='off'``, the studies' 'linear' loop)."""
 
 
 def table1_config(nodes: Sequence[int], *, law: str = 'descent',
@@ -495,4 +545,11 @@ def named_config(name: str) -> RbfConfig:
         )
     if name in TABLE2_NODE_SETS:
         return table1_config(TABLE2_NODE_SETS[name], name=name, reading=DEFAULT_READING)
+    if name in S5_CONFIGS:
+        return s5_config(S5_CONFIGS[name], name)
     raise ValueError(f'unknown RBF configuration {name!r}; known: {", ".join(CONFIG_NAMES)}')
+
+
+def resolve_config(name: str) -> RbfConfig | None:
+    """:func:`named_config`, or None for a name of :data:`NO_NN` (no add-on)."""
+    return None if name in NO_NN else named_config(name)

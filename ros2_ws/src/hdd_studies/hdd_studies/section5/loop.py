@@ -25,15 +25,8 @@ from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace for
     write_trace_csv,
 )
 from hdd_controller.registry import build_controller
-from hdd_nn.rbf import RbfCompensator, RbfConfig, named_config
+from hdd_nn.rbf import RbfCompensator, RbfConfig, resolve_config
 from hdd_plant.factory import build_plant
-
-
-def make_nn_config(name: str, ts_s: float) -> RbfConfig | None:
-    """RBF configuration of scenario flag ``--nn NAME`` (None for ``'off'``)."""
-    if name == 'off':
-        return None
-    return named_config(name)
 
 
 def simulate(scenario: StepScenario, *, substeps: int | None = None,
@@ -64,7 +57,7 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
     _, plant = build_plant('peng', values, nn=scenario.nn)
     ctrl = (controller if controller is not None
             else build_controller('pid', {'ts_s': scenario.ts_s}))
-    cfg = nn_config if nn_config is not None else make_nn_config(scenario.nn, scenario.ts_s)
+    cfg = nn_config if nn_config is not None else resolve_config(scenario.nn)
     nn = RbfCompensator(cfg) if cfg is not None else None
     n = scenario.n_steps
     tr = Trace.empty(n, nn.n_nodes if nn is not None else 0)

@@ -4,7 +4,8 @@
   of Section 6 at 33 kHz; configurations 'linear' and the four Table 2 sets.
 * ``'section5'``: the Peng plant :class:`~hdd_plant.model.VcmPlant` with the PID (13) at
   10 kHz; configurations 'linear', 'paper-sim' (the three nodes of (14)) and 1-, 3- and 9-node
-  sets laid out like Table 1, scaled to this loop's operating range (see :func:`s5_config`).
+  sets laid out like Table 1, scaled to this loop's operating range
+  (:func:`hdd_nn.rbf.s5_config`).
   VcmPlant has no disturbance inputs, so the disk disturbances of the spin stand are applied
   around it: run-out and noise added to the measured y, windage added to the applied input as
   w / K (it then also enters Peng's input-coupled friction terms).
@@ -35,11 +36,11 @@ from hdd_controller.linear import (
 from hdd_nn.batch import BatchRbf
 from hdd_nn.rbf import (
     PAPER_SIM_TS_S,
-    TABLE1_NODES,
+    S5_CONFIGS,
     TABLE2_NODE_SETS,
     RbfCompensator,
     RbfConfig,
-    named_config,
+    resolve_config,
 )
 from hdd_plant.batch import BatchSpinStand
 from hdd_plant.flex import GR_SECTIONS
@@ -58,59 +59,7 @@ from hdd_plant.spinstand import (
 )
 from hdd_studies.spinstand.engine import BatchPeng, run_batch
 
-__all__ = ['LOOPS', 'S5_CONFIGS', 'S5_SCALE', 'LoopSpec', 'batched_runs', 'nn_config',
-           's5_config', 'stepwise_run']
-
-S5_SCALE = 0.5
-"""Centre scale Table 1 -> Section 5: nodes 2, 3 land on the (14) centres +-0.167, +-0.033 um."""
-S5_WIDTHS_UM = (0.158, 0.0707)
-"""Section 5.1 widths sig_y, sig_dy, um."""
-S5_SIGMA = 0.01 * PAPER_SIM_TS_S
-"""Section 5.1 forgetting factor (0.01 Ts)."""
-
-S5_CONFIGS: dict[str, tuple[int, ...]] = {
-    's5-node5': (5,),
-    's5-nodes145': (1, 4, 5),
-    's5-all9': (1, 2, 3, 4, 5, 6, 7, 8, 9),
-}
-"""Section 5 analogues of the Table 2 sets (nodes 2,3,5 is 'paper-sim' itself)."""
-
-
-def s5_config(nodes: Sequence[int], name: str) -> RbfConfig:
-    """A Table 1 node subset laid out over the Section 5 loop's operating range.
-
-    Centres are Table 1's times :data:`S5_SCALE`, widths and sigma those of Section 5.1, and
-    Gamma_ii the Table 1 multiplier times Ts = 1e-4 s (as ``hdd_nn.rbf.PAPER_SIM_GAMMA``).
-
-    Parameters
-    ----------
-    nodes : sequence of int
-        Table 1 node numbers.
-    name : str
-        Configuration label.
-
-    Returns
-    -------
-    RbfConfig
-    """
-    rows = [TABLE1_NODES[n] for n in nodes]
-    n = len(rows)
-    return RbfConfig(
-        centers_y_um=tuple(S5_SCALE * r[0] for r in rows),
-        centers_dy_um=tuple(S5_SCALE * r[1] for r in rows),
-        widths_y_um=(S5_WIDTHS_UM[0],) * n, widths_dy_um=(S5_WIDTHS_UM[1],) * n,
-        gamma=tuple(r[2] * PAPER_SIM_TS_S for r in rows), sigma=S5_SIGMA, name=name,
-        ts_s=PAPER_SIM_TS_S)
-
-
-def nn_config(name: str) -> RbfConfig | None:
-    """The add-on of configuration ``name`` ('linear'/'off' -> None)."""
-    if name in ('linear', 'off'):
-        return None
-    if name in S5_CONFIGS:
-        return s5_config(S5_CONFIGS[name], name)
-    return named_config(name)
-
+__all__ = ['LOOPS', 'LoopSpec', 'batched_runs', 'stepwise_run']
 
 @dataclass(frozen=True)
 class LoopSpec:
@@ -232,7 +181,7 @@ def stepwise_run(loop: str, scenario: SpinStandScenario,
     if not math.isclose(scenario.ts_s, spec.ts_s, rel_tol=1e-12):
         raise ValueError(f'scenario ts_s {scenario.ts_s!r} is not the {loop} loop\'s '
                          f'{spec.ts_s!r}')
-    cfg = nn if nn is not None else nn_config(scenario.nn)
+    cfg = nn if nn is not None else resolve_config(scenario.nn)
     ctrl = spec.controller()
     add_on = RbfCompensator(cfg) if cfg is not None else None
     n = scenario.n_steps
@@ -329,7 +278,7 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     if len(configs) != n_runs or len(seeds) != n_runs:
         raise ValueError(f'need {n_runs} configs and seeds, got {len(configs)} and '
                          f'{len(seeds)}')
-    cfgs = [nn_config(c) if isinstance(c, str) else c for c in configs]
+    cfgs = [resolve_config(c) if isinstance(c, str) else c for c in configs]
     nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
     units = ([float(sensor_um_per_unit)] * n_runs
              if isinstance(sensor_um_per_unit, (int, float)) else
