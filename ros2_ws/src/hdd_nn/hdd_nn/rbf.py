@@ -335,9 +335,6 @@ class RbfCompensator:
 PAPER_SIM_TS_S = 1e-4
 """Sample period of the Section 5 simulation study, s."""
 
-# PROVISIONAL -- Gamma of Section 5 is not given in the paper. These are Table 1's multipliers
-# (60 for the off-centre nodes, 200 for the central node) times this loop's Ts, i.e. the same
-# continuous-time adaptation rate as the experiment. Retune with the closed loop and record how.
 # Tuned by scripts/tune_gamma.py (the paper gives no Section 5 Gamma): the centre of the region
 # where every neighbouring grid cell meets the Section 5 claims for 0.1, 0.5 and 1 um steps;
 # the sweep and the choice are in docs/reproduction.md.

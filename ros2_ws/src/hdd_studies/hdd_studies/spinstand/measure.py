@@ -354,42 +354,10 @@ def margins(loop_fn: Callable[[np.ndarray], np.ndarray], f_lo_hz: float, f_hi_hz
 def controller_state_space(controller) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """State space (A, B, C, D) of the controller C(z): e -> C(z) e (u_L is its negative).
 
-    Parameters
-    ----------
-    controller : SosController or PidController
-        An SOS controller (its sections in direct form II transposed, cascaded) or anything
-        with ``transfer_function() -> (num, den)``.
-
-    Returns
-    -------
-    a : ndarray, shape (m, m)
-    b, c : ndarray, shape (m,)
-    d : float
+    The controller's own realisation (:meth:`hdd_controller.linear.SosController.state_space`,
+    :meth:`~hdd_controller.linear.PidController.state_space`).
     """
-    if hasattr(controller, 'sos'):
-        a = np.zeros((0, 0))
-        b = np.zeros(0)
-        c = np.zeros(0)
-        d = 1.0
-        for b0, b1, b2, _, a1, a2 in controller.sos:
-            # DF2T section: out = b0 x + s0; s0' = b1 x - a1 out + s1; s1' = b2 x - a2 out.
-            ai = np.array([[-a1, 1.0], [-a2, 0.0]])
-            bi = np.array([b1 - a1 * b0, b2 - a2 * b0])
-            ci = np.array([1.0, 0.0])
-            di = b0
-            nprev = a.shape[0]
-            a_new = np.zeros((nprev + 2, nprev + 2))
-            a_new[:nprev, :nprev] = a
-            a_new[nprev:, :nprev] = np.outer(bi, c)
-            a_new[nprev:, nprev:] = ai
-            a = a_new
-            b = np.concatenate([b, bi * d])
-            c = np.concatenate([di * c, ci])
-            d = di * d
-        return a, b, c, float(d)
-    num, den = controller.transfer_function()
-    a, b, c, d = signal.tf2ss(num, den)
-    return a, b[:, 0], c[0], float(d[0, 0])
+    return controller.state_space()
 
 
 def closed_loop_poles(model, controller) -> np.ndarray:
