@@ -5,7 +5,7 @@ Checks the appendix's sufficient conditions (26) two ways (an LMI solved with cv
 Clarabel, and the frequency-domain condition it reduces to), and prints the largest certified
 Gamma, the smallest certified sigma, the linearised loop's stability limit and, where the
 conditions hold, the ultimate bound on |y| from ideal weights fitted on a recorded run
-(an in-process run, or ``--trace`` CSV). See docs/certificate.md.
+(an in-process run, a ``--trace`` CSV or a recorded ``--bag``). See docs/certificate.md.
 
 Usage::
 
@@ -20,6 +20,8 @@ import json
 import math
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from hdd_common.cli import OneLineParser, check_output_path
 from hdd_nn.rbf import CONFIG_NAMES, resolve_config
@@ -59,12 +61,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--trace', type=Path, metavar='CSV',
                    help='recorded trace (scripts/simulate.py --trace) for the ideal-weight fit '
                         '(default: an in-process run)')
+    p.add_argument('--bag', type=Path, metavar='BAG',
+                   help='recorded bag (run_graph.py --bag, the recorder) for the ideal-weight '
+                        'fit, read with the rosbags reader; its f_true is the plant truth')
     p.add_argument('--no-lmi', action='store_true', help='frequency-domain test only')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the verdict as JSON')
     args = p.parse_args(argv)
     check_output_path(p, '--json', args.json)
     if args.trace is not None and not args.trace.is_file():
         p.error(f'--trace {str(args.trace)!r}: no such file')
+    if args.trace is not None and args.bag is not None:
+        p.error('--trace and --bag: give one recorded run, not two')
     cfg = resolve_config(args.nn)
     if args.law is not None:
         cfg = dataclasses.replace(cfg, law=args.law)
@@ -75,6 +82,17 @@ def main(argv: list[str] | None = None) -> int:
             tr = read_trace_csv(args.trace)
         except (OSError, ValueError, KeyError) as exc:
             p.error(f'--trace {str(args.trace)!r}: {exc}')
+        y, d, f = tr.y, tr.d, tr.f_true
+    elif args.bag is not None:
+        from hdd_bag import bag as hbag
+        try:
+            rec = hbag.read_bag(args.bag)
+            tr = rec.trace
+        except (OSError, ValueError, KeyError) as exc:  # BagReadError is a ValueError
+            p.error(f'--bag {str(args.bag)!r}: {exc}')
+        if rec.open_loop or not np.isfinite(tr.f_true).all():
+            p.error(f'--bag {str(args.bag)!r}: the run has no plant truth (an open-loop '
+                    'replay?); the fit needs f_true')
         y, d, f = tr.y, tr.d, tr.f_true
     else:
         y, d, f = reference_run(args.loop, cfg)

@@ -135,16 +135,43 @@ def test_ultimate_bound_where_certified(loops):
     (['--loop', 'section7', '--nn', 'paper-sim'], '--loop'),
     (['--loop', 'section5', '--nn', 'nine'], '--nn'),
     (['--loop', 'section5', '--nn', 'paper-sim', '--trace', '/nonexistent.csv'], '--trace'),
+    (['--loop', 'section5', '--nn', 'paper-sim', '--bag', '/nonexistent'], '--bag'),
 ])
 def test_certify_cli_bad_input_is_one_line(capsys, argv, word):
+    mod = _certify_script()
+    with pytest.raises(SystemExit) as exc:
+        mod.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and word in err
+
+
+def _certify_script():
     import importlib.util
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / 'scripts' / 'certify.py'
     spec = importlib.util.spec_from_file_location('certify_script', path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    with pytest.raises(SystemExit) as exc:
-        mod.main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert '\n' not in err and word in err
+    return mod
+
+
+def test_certify_fits_the_ideal_weights_on_a_recorded_bag(tmp_path):
+    """--bag gives the fit of the run it holds: a bag of the in-process reference run fits
+    exactly as that run does."""
+    import json
+
+    from hdd_bag import bag as hbag
+    from hdd_common.scenario import StepScenario
+    from hdd_nn.rbf import named_config
+    from hdd_studies.section5.loop import simulate
+
+    sc = StepScenario(amplitude_um=1.0, nn='paper-sim', duration_s=0.06)
+    tr = simulate(sc)
+    hbag.write_trace_bag(tmp_path / 'b', tr, sc, named_config('paper-sim'))
+    _certify_script().main(['--loop', 'section5', '--nn', 'paper-sim', '--bag',
+                            str(tmp_path / 'b'), '--no-lmi', '--json', str(tmp_path / 'c.json')])
+    out = json.loads((tmp_path / 'c.json').read_text())
+    fit = cert.fit_ideal_weights(named_config('paper-sim'), tr.y, tr.d, tr.f_true)
+    assert out['fit']['eps_bound_v'] == pytest.approx(fit.eps_bound_v, rel=1e-12)
+    assert out['fit']['w_star_v'] == pytest.approx(list(fit.w_star_v), rel=1e-12)
