@@ -9,6 +9,7 @@ Every test that talks ROS gets its own ``ROS_DOMAIN_ID`` (reserved through the
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,11 @@ from pathlib import Path
 import pytest
 
 from hdd_bringup.graph import NodeGraph, reserve_domain_id
+
+# A test run started as a background job of a non-interactive shell inherits SIGINT ignored,
+# and every child would inherit that in turn (SIG_IGN survives exec): the tests that stop
+# processes with SIGINT would then test nothing. Handled here, children start with SIG_DFL.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

@@ -41,6 +41,7 @@ from hdd_common import topics as tp, wire
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, step_to_ns, step_to_sec_nanosec
 from hdd_bag import bag as hbag
+from hdd_nn.rbf import resolve_config
 from hdd_studies.section5.loop import simulate
 sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.2)
 bag, chunk_s, kill_at = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])

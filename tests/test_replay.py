@@ -24,10 +24,10 @@ from rosbag_helpers import PY, Listener, ros_domain, start, stop
 from hdd_bag import bag as hbag
 from hdd_bag.replay import (
     config_difference,
+    drive_config,
     nn_node_command,
     nn_node_parameters,
     raw_messages,
-    resolve_config,
     sample_schedule,
 )
 from hdd_common import topics as tp
@@ -36,7 +36,7 @@ from hdd_common.describe import to_jsonable
 from hdd_common.ros import message_type, qos_for
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
-from hdd_nn.rbf import named_config
+from hdd_nn.rbf import named_config, resolve_config
 from hdd_studies.section5.loop import simulate
 
 REPLAY = [PY, 'scripts/replay.py']
@@ -366,17 +366,17 @@ def test_nn_node_parameters_name_every_field():
     assert 'run_id' not in ' '.join(nn_node_parameters(cfg, 1e-4))
 
 
-def test_resolve_config():
+def test_drive_config():
     rec = to_jsonable(named_config('paper-sim'))
-    assert resolve_config(rec) == rec
-    assert resolve_config(None, 'table2-node5')['name'] == 'table2-node5'
-    assert resolve_config(rec, law='printed')['law'] == 'printed'
+    assert drive_config(rec) == rec
+    assert drive_config(None, 'table2-node5')['name'] == 'table2-node5'
+    assert drive_config(rec, law='printed')['law'] == 'printed'
     with pytest.raises(ValueError, match='without the NN'):
-        resolve_config(None)
+        drive_config(None)
     with pytest.raises(ValueError, match='unknown field'):
-        resolve_config(rec, config_json='{"gamm": [1, 2, 3]}')
+        drive_config(rec, config_json='{"gamm": [1, 2, 3]}')
     with pytest.raises(ValueError, match='invalid RBF configuration'):
-        resolve_config(rec, config_json='{"gamma": [1, 2]}')
+        drive_config(rec, config_json='{"gamma": [1, 2]}')
 
 
 def test_config_difference():

@@ -378,7 +378,7 @@ def nn_node_command(config: dict, ts_s: float, *, run_id: str | None = None,
             '-p', f'startup_timeout_s:={float(startup_timeout_s)!r}']
 
 
-def resolve_config(recorded: dict | None, name: str | None = None,
+def drive_config(recorded: dict | None, name: str | None = None,
                    config_json: str | None = None, law: str | None = None) -> dict:
     """The RBF configuration to drive with, validated, as a dict of RbfConfig fields.
 
@@ -499,7 +499,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
         New bag for the descriptions, measurements, /clock and the node's u_nn, nn_state
         and the run end.
     config : dict
-        RBF configuration (see :func:`resolve_config`); the NN description of the run must
+        RBF configuration (see :func:`drive_config`); the NN description of the run must
         announce exactly it.
     start_node : bool
         Start an ``nn_node`` process with ``config`` and the run's id (stopped at the end);
@@ -856,7 +856,7 @@ def main(argv: list[str] | None = None) -> int:
                 p.error(f'--config must be one of {", ".join(CONFIG_NAMES)}, got '
                         f'{args.config!r}')
         try:
-            cfg = resolve_config(rec.nn_config_dict, args.config, args.config_json, args.law)
+            cfg = drive_config(rec.nn_config_dict, args.config, args.config_json, args.law)
         except ValueError as exc:
             p.error(str(exc))
     try:

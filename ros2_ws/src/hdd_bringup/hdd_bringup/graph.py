@@ -600,7 +600,12 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
 
 
 def install_sigterm_handler() -> None:
-    """Turn SIGTERM into KeyboardInterrupt, so ``finally`` blocks stop the graph."""
+    """Turn SIGTERM and SIGINT into KeyboardInterrupt, so ``finally`` blocks stop the graph.
+
+    SIGINT explicitly too: a process started with SIGINT ignored (a non-interactive shell's
+    background job inherits SIG_IGN) would otherwise never see Ctrl-C or a ``kill -INT``.
+    """
     def handler(signum, frame):
         raise KeyboardInterrupt(f'signal {signum}')
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
