@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 
 from hdd_common.metrics import step_metrics
-from hdd_common.protocols import Controller
+from hdd_common.protocols import Compensator, Controller
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace format
@@ -30,8 +30,8 @@ from hdd_plant.factory import build_plant
 
 
 def simulate(scenario: StepScenario, *, substeps: int | None = None,
-             nn_config: RbfConfig | None = None, controller: Controller | None = None
-             ) -> Trace:
+             nn_config: RbfConfig | None = None, controller: Controller | None = None,
+             compensator: Compensator | None = None) -> Trace:
     """Run one scenario in this process.
 
     Parameters
@@ -44,6 +44,8 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
         Overrides the configuration named by ``scenario.nn``.
     controller : Controller, optional
         The linear controller (the paper's PID with its default gains if None).
+    compensator : Compensator, optional
+        The add-on object itself (overrides ``nn_config`` and ``scenario.nn``).
 
     Returns
     -------
@@ -57,10 +59,13 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
     _, plant = build_plant('peng', values, nn=scenario.nn)
     ctrl = (controller if controller is not None
             else build_controller('pid', {'ts_s': scenario.ts_s}))
-    cfg = nn_config if nn_config is not None else resolve_config(scenario.nn)
-    nn = RbfCompensator(cfg) if cfg is not None else None
+    if compensator is not None:
+        nn = compensator
+    else:
+        cfg = nn_config if nn_config is not None else resolve_config(scenario.nn)
+        nn = RbfCompensator(cfg) if cfg is not None else None
     n = scenario.n_steps
-    tr = Trace.empty(n, nn.n_nodes if nn is not None else 0)
+    tr = Trace.empty(n, len(nn.weights_v) if nn is not None else 0)
     # Python lists are faster than numpy item assignment on this hot path.
     ys, ds, uls, unls, fts, fhs, piv, vel, ws = ([] for _ in range(9))
     demand = scenario.demand_um

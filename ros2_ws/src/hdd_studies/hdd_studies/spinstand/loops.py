@@ -21,9 +21,11 @@ import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from hdd_common.protocols import Compensator
 from hdd_common.trace import Trace
 from hdd_controller.batch import BatchPid, BatchSos
 from hdd_controller.linear import (
@@ -154,7 +156,7 @@ LOOPS: dict[str, LoopSpec] = {
 # --------------------------------------------------------------------------------------------
 
 def stepwise_run(loop: str, scenario: SpinStandScenario,
-                 nn: RbfConfig | None = None) -> Trace:
+                 nn: RbfConfig | None = None, compensator: Compensator | None = None) -> Trace:
     """One scenario with the core objects, one sample at a time (the reference engine).
 
     For 'section6' this is the in-process side of the ROS-graph spot check: plant
@@ -170,6 +172,8 @@ def stepwise_run(loop: str, scenario: SpinStandScenario,
         Demand, switches, seed; its ``ts_s`` must be the loop's.
     nn : RbfConfig, optional
         Add-on (overrides ``scenario.nn``; None and scenario.nn 'off' -> linear only).
+    compensator : Compensator, optional
+        The add-on object itself (overrides ``nn`` and ``scenario.nn``).
 
     Returns
     -------
@@ -181,9 +185,12 @@ def stepwise_run(loop: str, scenario: SpinStandScenario,
     if not math.isclose(scenario.ts_s, spec.ts_s, rel_tol=1e-12):
         raise ValueError(f'scenario ts_s {scenario.ts_s!r} is not the {loop} loop\'s '
                          f'{spec.ts_s!r}')
-    cfg = nn if nn is not None else resolve_config(scenario.nn)
     ctrl = spec.controller()
-    add_on = RbfCompensator(cfg) if cfg is not None else None
+    if compensator is not None:
+        add_on = compensator
+    else:
+        cfg = nn if nn is not None else resolve_config(scenario.nn)
+        add_on = RbfCompensator(cfg) if cfg is not None else None
     n = scenario.n_steps
     disk = None
     if loop == 'section6':
@@ -192,7 +199,7 @@ def stepwise_run(loop: str, scenario: SpinStandScenario,
         plant = VcmPlant(PlantParams(ts_s=spec.ts_s, disturbance=scenario.disturbance))
         disk = SpinDisk(spec.disk_params(scenario.seed, rro=scenario.rro,
                                          windage=scenario.windage, noise=scenario.noise))
-    tr = Trace.empty(n, add_on.n_nodes if add_on is not None else 0)
+    tr = Trace.empty(n, len(add_on.weights_v) if add_on is not None else 0)
     plant.reset()
     ctrl.reset()
     if add_on is not None:
@@ -234,7 +241,8 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
                  sensor_um_per_unit: float | Sequence[float] = 1.0,
                  measurement: str = 'pes', track_bias: bool = False, drift: bool = False,
                  weight_groups: Sequence[int] | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
+                 progress: Callable[[int, int], None] | None = None,
+                 nn_batch: Any = None) -> dict[str, np.ndarray]:
     """Many runs of one loop at once with the batched engine.
 
     Parameters
@@ -268,6 +276,9 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
         :func:`hdd_studies.spinstand.engine.run_batch`).
     progress : callable, optional
         ``progress(k, n_steps)``.
+    nn_batch : batched add-on, optional
+        A batched add-on of ``n_runs`` runs (``update(y, d)``, ``n_nodes``, ``w_out``, as
+        :class:`hdd_nn.batch.BatchRbf`) used instead of ``configs``' add-ons.
 
     Returns
     -------
@@ -278,8 +289,11 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     if len(configs) != n_runs or len(seeds) != n_runs:
         raise ValueError(f'need {n_runs} configs and seeds, got {len(configs)} and '
                          f'{len(seeds)}')
-    cfgs = [resolve_config(c) if isinstance(c, str) else c for c in configs]
-    nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
+    if nn_batch is not None:
+        nn = nn_batch
+    else:
+        cfgs = [resolve_config(c) if isinstance(c, str) else c for c in configs]
+        nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
     units = ([float(sensor_um_per_unit)] * n_runs
              if isinstance(sensor_um_per_unit, (int, float)) else
              [float(x) for x in sensor_um_per_unit])
