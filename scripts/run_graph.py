@@ -26,12 +26,14 @@ from pathlib import Path
 from hdd_bag.bag import BagPathError, check_new_bag_path
 from hdd_bringup import netns
 from hdd_bringup.graph import GraphError, install_sigterm_handler, reserve_domain_id, run_scenario
+from hdd_common import registry
 from hdd_common.cli import OneLineParser
-from hdd_nn.rbf import named_config
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
 from hdd_studies.analysis import format_spinstand, spinstand_metrics
 from hdd_studies.section5.cli import (
     add_scenario_arguments,
+    check_addon,
+    check_controller,
     check_outputs,
     format_metrics,
     scenario_from_args,
@@ -81,6 +83,8 @@ def spinstand_from_args(p: argparse.ArgumentParser,
                         args: argparse.Namespace) -> SpinStandScenario:
     """Build the spin-stand scenario, turning a validation error into a one-line usage error."""
     check_outputs(p, args)
+    check_addon(p, args.nn)
+    check_controller(p, args.controller)
     kw = {f: getattr(args, a) for a, f in (('demand', 'demand'), ('frequency', 'frequency_hz'),
                                            ('seed', 'seed'), ('pivot_scaling', 'pivot_scaling'),
                                            ('rro', 'rro'), ('windage', 'windage'),
@@ -94,9 +98,10 @@ def spinstand_from_args(p: argparse.ArgumentParser,
             sc.plant_params(substeps=args.substeps)  # validates --substeps for this plant
     except ValueError as exc:
         p.error(str(exc))
-    if sc.nn != 'off' and named_config(sc.nn).ts_s not in (None, sc.ts_s):
-        p.error(f'--nn {sc.nn} is tuned for --ts {named_config(sc.nn).ts_s!r}, not '
-                f'{sc.ts_s!r} (the spin stand takes a Table 2 set, table2-*)')
+    tuned = registry.resolve_config(sc.nn).ts_s if sc.nn != 'off' else None
+    if tuned not in (None, sc.ts_s):
+        p.error(f'--nn {sc.nn} is tuned for --ts {tuned!r}, not {sc.ts_s!r} (the spin stand '
+                'takes a Table 2 set, table2-*)')
     return sc
 
 
@@ -180,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     install_sigterm_handler()
     graph_kw = dict(substeps=args.substeps, timeout_s=args.timeout,
                     startup_timeout_s=args.startup_timeout, domain_id=args.domain_id,
-                    log_dir=args.log_dir)
+                    log_dir=args.log_dir, controller=args.controller)
     with contextlib.ExitStack() as stack:
         if args.domain_id is not None:
             try:

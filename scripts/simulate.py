@@ -13,6 +13,7 @@ from hdd_common.cli import OneLineParser
 from hdd_nn.rbf import NonFiniteError
 from hdd_studies.section5.cli import (
     add_scenario_arguments,
+    controller_from_args,
     format_metrics,
     scenario_from_args,
     write_outputs,
@@ -32,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
                 f'in-process run holds every sample in memory and is limited to '
                 f'{MAX_INPROCESS_SAMPLES:,} (run_graph.py streams its trace)')
     try:
-        trace = simulate(scenario, substeps=args.substeps)
+        trace = simulate(scenario, substeps=args.substeps,
+                         controller=controller_from_args(args, scenario.ts_s))
     except NonFiniteError as exc:
         print(f'simulate.py: error: {exc}', file=sys.stderr)
         return 1

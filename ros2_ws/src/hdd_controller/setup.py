@@ -26,5 +26,10 @@ setup(
         'console_scripts': [
             'controller_node = hdd_controller.controller_node:main',
         ],
+        # The registry's parts (hdd_common.registry): this package's are plug-ins like any other.
+        'hdd_servo.controllers': [
+            'pid = hdd_controller.parts:PID',
+            'section6 = hdd_controller.parts:SECTION6',
+        ],
     },
 )

@@ -26,5 +26,9 @@ setup(
         'console_scripts': [
             'nn_node = hdd_nn.nn_node:main',
         ],
+        # The registry's parts (hdd_common.registry): this package's are plug-ins like any other.
+        'hdd_servo.compensators': [
+            'rbf = hdd_nn.parts:RBF',
+        ],
     },
 )

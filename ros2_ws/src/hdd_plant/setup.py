@@ -26,5 +26,10 @@ setup(
         'console_scripts': [
             'plant_node = hdd_plant.plant_node:main',
         ],
+        # The registry's parts (hdd_common.registry): this package's are plug-ins like any other.
+        'hdd_servo.plants': [
+            'peng = hdd_plant.parts:PENG',
+            'spinstand = hdd_plant.parts:SPINSTAND',
+        ],
     },
 )

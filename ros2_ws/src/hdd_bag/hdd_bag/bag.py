@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from hdd_common import registry, wire
 from hdd_common import topics as tp
-from hdd_common import wire
 from hdd_common.describe import (
     RunDescription,
     config_to_json,
@@ -68,7 +68,6 @@ from hdd_common.describe import (
     run_description,
     to_jsonable,
 )
-from hdd_common.scenario import StepScenario
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns
 
 BAG_FORMAT = 'hdd_servo/2'
@@ -87,9 +86,9 @@ publisher vanished; ``error``: the recording (or a replay drive) failed; the bag
 finalised, and the analysis refuses it; ``recovered``: rebuilt by :func:`recover_bag` from an
 unfinished bag (``samples``: those whose every message survived)."""
 
-PLANT_MODELS = ('peng', 'spinstand', 'replay')
-"""``plant_model`` of a bag's run: the two plants, and ``replay`` for an open-loop NN drive
-(``replay.py --drive nn``), whose y is another run's."""
+REPLAY_MODEL = 'replay'
+"""``plant_model`` of an open-loop add-on drive (``replay.py --drive nn``), whose y is another
+run's; every other bag's is a registered plant model."""
 
 COUNT_KINDS = ('ignored', 'foreign', 'malformed')
 
@@ -145,10 +144,10 @@ def check_new_bag_path(path: str | Path) -> Path:
 
 def per_sample_topics(nn: bool) -> tuple[tp.Topic, ...]:
     """Per-sample topics a run produces: all of :data:`hdd_common.topics.PER_SAMPLE_TOPICS`
-    with the NN, without ``u_nn`` and ``nn_state`` when the add-on is off."""
+    with the NN, without the NN's (``u_nn``, ``nn_state``) when the add-on is off."""
     if nn:
         return tp.PER_SAMPLE_TOPICS
-    return tuple(t for t in tp.PER_SAMPLE_TOPICS if t not in (tp.U_NN, tp.NN_STATE))
+    return tuple(t for t in tp.PER_SAMPLE_TOPICS if t.publisher != 'nn')
 
 
 # --------------------------------------------------------------------------------------------
@@ -265,50 +264,42 @@ def default_offered_qos(topic: tp.Topic):
 
 def scenario_dict(scenario: Any, plant_model: str | None = None) -> dict:
     """The ``hdd_servo.scenario`` dict of a scenario object: its fields and ``plant_model``
-    (``'spinstand'`` for a ``SpinStandScenario``, else ``'peng'``, unless given)."""
+    (the registered model whose scenarios are of its type, unless given)."""
     d = to_jsonable(scenario)
-    if plant_model is None:
-        from hdd_plant.spinstand import SpinStandScenario
-        plant_model = 'spinstand' if isinstance(scenario, SpinStandScenario) else 'peng'
-    d['plant_model'] = plant_model
+    d['plant_model'] = plant_model or registry.plant_for(scenario).name
     return d
 
 
 def scenario_from_dict(d: dict | None):
     """The scenario object of a ``hdd_servo.scenario`` dict (unknown keys ignored).
 
-    ``plant_model`` ``'spinstand'`` gives a :class:`hdd_plant.spinstand.SpinStandScenario`,
-    ``'peng'`` (or no ``plant_model``, a bag of format 1) a :class:`StepScenario`; for a
-    replay (``'replay'``) the class of ``source_plant_model``. None stays None (a bag of a
-    recorder that never joined a run).
+    ``plant_model`` names the registered plant model whose scenario type it is (none: the
+    default model, a bag of format 1); for a replay (:data:`REPLAY_MODEL`) the model of
+    ``source_plant_model``. None stays None (a bag of a recorder that never joined a run).
     """
     if d is None:
         return None
-    model = d.get('plant_model', 'peng')
-    if model == 'replay':
-        model = d.get('source_plant_model', 'peng')
-    if model == 'spinstand':
-        from hdd_plant.spinstand import SpinStandScenario
-        cls = SpinStandScenario
-    elif model == 'peng':
-        cls = StepScenario
-    else:
-        raise ValueError(f'unknown plant_model {model!r} in {KEY_SCENARIO}')
+    model = d.get('plant_model', registry.DEFAULTS['plant'])
+    if model == REPLAY_MODEL:
+        model = d.get('source_plant_model', registry.DEFAULTS['plant'])
+    try:
+        cls = registry.plant(model).scenario_type
+    except registry.RegistryError as exc:
+        raise ValueError(f'unknown plant_model {model!r} in {KEY_SCENARIO}: {exc}') from None
     names = {f.name for f in dataclasses.fields(cls)}
     return cls(**{k: v for k, v in d.items() if k in names})
 
 
 def nn_config_from_dict(d: dict | None):
-    """The :class:`hdd_nn.rbf.RbfConfig` of a ``hdd_servo.nn_config`` dict (None stays None).
+    """The add-on configuration of a ``hdd_servo.nn_config`` dict (None stays None): of its
+    ``kind`` (an RBF configuration if it names none, :data:`hdd_common.registry.
+    LEGACY_COMPENSATOR`).
 
     Lists become tuples, so the result equals the configuration that was recorded.
     """
     if d is None:
         return None
-    from hdd_nn.rbf import RbfConfig
-    names = {f.name for f in dataclasses.fields(RbfConfig)}
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-    return RbfConfig(**kw)
+    return registry.config_from_dict(d)
 
 
 def bag_scenario(desc: RunDescription) -> dict:
@@ -975,8 +966,9 @@ def describe_run(scenario: Any, nn_config: Any = None, *, run_id: str = 'in-proc
     run_id : str
         The run id to announce.
     controller : (kind, core, params), optional
-        As :func:`hdd_common.describe.controller_description` takes it (default: the
-        paper's PID for a ``StepScenario``, the Section 6 controller for a spin stand).
+        As :func:`hdd_common.describe.controller_description` takes it (default: the plant
+        model's controller kind with its default parameters: the paper's PID for a
+        ``StepScenario``, the Section 6 controller for a spin stand).
     substeps : int, optional
         The plant's sub-steps (its default if None).
 
@@ -987,24 +979,16 @@ def describe_run(scenario: Any, nn_config: Any = None, *, run_id: str = 'in-proc
     description : RunDescription
         What :func:`hdd_common.describe.run_description` makes of them.
     """
-    from hdd_plant.spinstand import SpinStandScenario
-    spin = isinstance(scenario, SpinStandScenario)
-    model = plant_model or ('spinstand' if spin else 'peng')
-    kw = {} if substeps is None else {'substeps': substeps}
-    if spin:
-        pparams = scenario.plant_params(**kw)
-    else:
-        from hdd_plant.model import PlantParams
-        pparams = PlantParams(ts_s=scenario.ts_s, disturbance=scenario.disturbance, **kw)
+    part = registry.plant_for(scenario)
+    model = plant_model or part.name
+    values = dataclasses.asdict(scenario)
+    if substeps is not None:
+        values['substeps'] = substeps
+    pparams = part.build(values, nn=scenario.nn)[1].params
     if controller is None:
-        if spin:
-            from hdd_controller.linear import section6_controller
-            controller = ('section6', section6_controller(scenario.ts_s),
-                          {'ts_s': scenario.ts_s})
-        else:
-            from hdd_controller.linear import PidController, PidParams
-            pid = PidParams(ts_s=scenario.ts_s)
-            controller = ('pid', PidController(pid), dataclasses.asdict(pid))
+        ctrl_part = registry.controller(part.controller)
+        params = {'ts_s': scenario.ts_s, **ctrl_part.defaults()}
+        controller = (ctrl_part.name, ctrl_part.build(params), params)
     nn_on = nn_config is not None
     plant_scenario = dataclasses.replace(scenario, nn='on' if nn_on else 'off')
     pd = plant_description(model, plant_scenario, pparams, use_nn=nn_on,
@@ -1137,11 +1121,11 @@ class RecordedRun:
 
     @property
     def plant_model(self) -> str | None:
-        """``'peng'``, ``'spinstand'`` or ``'replay'`` (None: no run)."""
+        """The registered plant model, or :data:`REPLAY_MODEL` (None: no run)."""
         d = self.scenario_dict
         if d is None:
             return None
-        return d.get('plant_model', 'peng')
+        return d.get('plant_model', registry.DEFAULTS['plant'])
 
     @property
     def plant(self) -> dict | None:
@@ -1155,7 +1139,8 @@ class RecordedRun:
 
     @property
     def nn_config(self):
-        """The recorded :class:`hdd_nn.rbf.RbfConfig` (None: the add-on was off)."""
+        """The recorded add-on configuration, e.g. an :class:`hdd_nn.rbf.RbfConfig` (None: the
+        add-on was off)."""
         return nn_config_from_dict(self.nn_config_dict)
 
     @property
@@ -1166,7 +1151,7 @@ class RecordedRun:
     @property
     def open_loop(self) -> bool:
         """An open-loop NN replay (``replay.py --drive nn``): its y is another run's."""
-        return self.plant_model == 'replay'
+        return self.plant_model == REPLAY_MODEL
 
     @property
     def label(self) -> str:

@@ -77,8 +77,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from hdd_bag import bag as hbag
+from hdd_common import registry, wire
 from hdd_common import topics as tp
-from hdd_common import wire
 from hdd_common.describe import RunDescription, config_to_json, run_description
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.params_yaml import ros_overrides
@@ -99,11 +99,13 @@ from hdd_common.ros import (
 from hdd_common.scenario import DISTURBANCES
 from hdd_common.stamps import step_to_sec_nanosec
 
-PEER_TOPICS = (tp.U_LINEAR, tp.U_NN, tp.NN_STATE)
-"""Outputs of the controller and the NN: each answers the plant's hello."""
-PLANT_TOPICS = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.RUN_END, tp.PLANT_DESCRIPTION)
+PEER_TOPICS = tuple(t for t in tp.SAMPLE_ORDER if t.publisher in ('controller', 'nn'))
+"""Per-sample outputs of the controller and the NN: each answers the plant's hello and is
+pinned to the publisher that answered."""
+PLANT_TOPICS = tuple(t for t in tp.ALL_TOPICS if t.publisher == 'plant')
 """The plant's writers: the measurement is pinned to the hello's GID, the others to its
 participant."""
+_PLANT_WRITERS = frozenset(t.name for t in PLANT_TOPICS if t is not tp.MEASUREMENT)
 SCENARIO_EXPECTATIONS = ('amplitude_um', 'disturbance', 'duration_s', 'ts_s', 'step_time_s')
 """Scenario fields a recorder can be told to expect (both plant models have them)."""
 
@@ -126,8 +128,8 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
         Expectations: the run's plant model, ``amplitude_um``, ``disturbance``, ``nn``,
         ``duration_s``, ``ts_s`` and ``step_time_s`` must be these (else exit 2 before step
         0). None: record whatever run is announced.
-    nn_config : RbfConfig, optional
-        Expectation: the NN announces exactly this configuration.
+    nn_config : add-on configuration, optional
+        Expectation: the NN announces exactly this configuration (e.g. an ``RbfConfig``).
     run_id : str, optional
         Join only this run (the orchestrator's choice, as the nodes get it).
     timeout_s : float, optional
@@ -152,7 +154,7 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
                   'duration_s': float(scenario.duration_s), 'ts_s': float(scenario.ts_s),
                   'step_time_s': float(scenario.step_time_s)})
     if nn_config is not None:
-        p['nn_config_json'] = config_to_json(nn_config)
+        p['nn_config_json'] = config_to_json(registry.config_dict(nn_config))
     optional = {'timeout_s': timeout_s, 'startup_timeout_s': startup_timeout_s,
                 'chunk_duration_s': chunk_duration_s}
     p.update({k: float(v) for k, v in optional.items() if v is not None})
@@ -228,11 +230,21 @@ class Expectations:
 
     def check_nn(self, rid: str, f: Any) -> None:
         """Compare an NN description frame with the expectations (see :meth:`check_plant`)."""
-        if self.nn and self.nn != f.name:
+        announced = json.loads(f.config_json)
+        kind = announced.get('kind') or registry.LEGACY_COMPENSATOR
+        if self.nn in registry.compensators():  # a kind: any configuration of it
+            if kind != self.nn:
+                raise _mismatch('nn', self.nn, rid, kind)
+        elif self.nn and self.nn != f.name:
             raise _mismatch('nn', self.nn, rid, f.name)
         if self.nn_config is not None:
-            announced = json.loads(f.config_json)
+            want = self.nn_config.get('kind') or registry.LEGACY_COMPENSATOR
+            if kind != want:
+                raise ParameterError(f'parameter nn_config_json: run {rid} announces kind '
+                                     f'{kind!r}, expected {want!r}')
             for name, want in self.nn_config.items():
+                if name == 'kind':
+                    continue
                 got = announced.get(name)
                 if _plain(got) != _plain(want):
                     raise ParameterError(f'parameter nn_config_json: run {rid} announces '
@@ -263,18 +275,19 @@ class RecorderNode(Node):
                   'join only the run with this id; empty: the first run whose start '
                   'handshake the recorder sees'),
         ParamSpec('plant_model', '',
-                  "expected plant model, 'peng' or 'spinstand' (empty: any)"),
+                  'expected plant model, a registered one (empty: any)'),
         ParamSpec('amplitude_um', math.nan,
                   'expected step height / sine amplitude of the demand, um (NaN: any)'),
         ParamSpec('disturbance', '',
                   f'expected plant disturbance switch, one of {", ".join(DISTURBANCES)} '
                   '(empty: any)'),
         ParamSpec('nn', '',
-                  "expected NN configuration name, 'off' for a run without the add-on "
-                  '(empty: any)'),
+                  "expected add-on configuration name (or kind), 'off' for a run without the "
+                  'add-on (empty: any)'),
         ParamSpec('nn_config_json', '',
-                  'expected NN configuration, a JSON object of RbfConfig fields; each field '
-                  'given must equal the announced one (empty: any)'),
+                  'expected add-on configuration, a JSON object of its fields (and its '
+                  "'kind'; none: an RBF configuration); each field given must equal the "
+                  'announced one (empty: any)'),
         ParamSpec('duration_s', math.nan, 'expected simulated duration, s (NaN: any)'),
         ParamSpec('ts_s', math.nan, 'expected sample period, s (NaN: any)'),
         ParamSpec('step_time_s', math.nan, 'expected time of the demand step, s (NaN: any)'),
@@ -340,8 +353,9 @@ class RecorderNode(Node):
                                 'compression': g['compression'],
                                 'max_bag_size_bytes': int(size),
                                 'max_bag_duration_s': float(duration)}
-        require(g['plant_model'] in ('', 'peng', 'spinstand'), 'plant_model', g['plant_model'],
-                "'peng', 'spinstand' or empty")
+        models = tuple(registry.plants())
+        require(g['plant_model'] in ('', *models), 'plant_model', g['plant_model'],
+                f"one of {', '.join(models)} or empty")
         require(g['disturbance'] in ('', *DISTURBANCES), 'disturbance', g['disturbance'],
                 f'one of {", ".join(DISTURBANCES)} or empty')
         scenario = {}
@@ -355,9 +369,8 @@ class RecorderNode(Node):
                 scenario[name] = v
         nn = g['nn']
         if nn not in ('', 'off', 'custom'):
-            from hdd_nn.rbf import CONFIG_NAMES
-            require(nn in CONFIG_NAMES, 'nn', nn,
-                    f"one of {', '.join(CONFIG_NAMES)}, 'custom', 'off' or empty")
+            names = registry.compensator_names()
+            require(nn in names, 'nn', nn, f"one of {', '.join(names)}, 'custom', 'off' or empty")
         text = g['nn_config_json']
         nn_config = None
         if text:
@@ -366,12 +379,16 @@ class RecorderNode(Node):
             except json.JSONDecodeError:
                 nn_config = None
             require(isinstance(nn_config, dict), 'nn_config_json', text,
-                    'a JSON object of RbfConfig fields')
-            from hdd_nn.rbf import RbfConfig
-            names = {f.name for f in dataclasses.fields(RbfConfig)}
+                    "a JSON object of an add-on configuration's fields")
+            kind = nn_config.get('kind') or registry.LEGACY_COMPENSATOR
+            try:
+                cls = registry.compensator(kind).config_type
+            except registry.RegistryError as exc:
+                raise ParameterError(f'parameter nn_config_json={text!r}: {exc}') from None
+            names = {f.name for f in dataclasses.fields(cls)} | {'kind'}
             unknown = sorted(set(nn_config) - names)
             require(not unknown, 'nn_config_json', text,
-                    f'RbfConfig fields only ({unknown[0] if unknown else ""!r} is not one)')
+                    f'{cls.__name__} fields only ({unknown[0] if unknown else ""!r} is not one)')
             require(nn != 'off', 'nn_config_json', text, "empty when nn is 'off'")
         exp = Expectations(run_id=g['run_id'], plant_model=g['plant_model'], scenario=scenario,
                            nn=nn, nn_config=nn_config, nn_config_text=text)
@@ -386,8 +403,8 @@ class RecorderNode(Node):
         once a hello probe arrives on it the plant has matched every earlier reader too
         (/clock, plant_truth), and none of its first messages can be lost.
         """
-        order = (*tp.DESCRIPTION_TOPICS, tp.RUN_END, tp.CLOCK, tp.PLANT_TRUTH, *PEER_TOPICS,
-                 tp.MEASUREMENT)
+        plant = [t for t in tp.SAMPLE_ORDER if t.publisher == 'plant' and t is not tp.MEASUREMENT]
+        order = (*tp.DESCRIPTION_TOPICS, tp.RUN_END, *plant, *PEER_TOPICS, tp.MEASUREMENT)
         for t in order:
             self.subs[t.name] = create_subscription(self, t)
         self.ack_pub = create_publisher(self, tp.RECORDER_ACK)
@@ -633,7 +650,7 @@ class _Loop:
             return gid == self.plant_gid
         if name in self.pins:
             return gid == self.pins[name]
-        if name in (tp.CLOCK.name, tp.PLANT_TRUTH.name, tp.RUN_END.name):
+        if name in _PLANT_WRITERS:
             return participant(gid) == self.plant_part
         return False
 

@@ -57,20 +57,14 @@ import numpy as np
 
 from hdd_bag import bag as hbag
 from hdd_bringup.processes import die_with, stop_groups
+from hdd_common import registry, wire
 from hdd_common import topics as tp
-from hdd_common import wire
 from hdd_common.describe import config_to_json, new_run_id, run_description, to_jsonable
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns, step_to_sec_nanosec
 
-# order of a sample's messages, as the plant and its peers publish them
-SAMPLE_ORDER = (tp.MEASUREMENT, tp.CLOCK, tp.PLANT_TRUTH, tp.U_LINEAR, tp.U_NN, tp.NN_STATE,
-                tp.RECORDER_ACK)
+SAMPLE_ORDER = tp.SAMPLE_ORDER  # a sample's messages, as the plant and its peers publish them
 DEFAULT_TOPICS = tuple(t.name for t in (*SAMPLE_ORDER, tp.RUN_END) if t is not tp.RECORDER_ACK)
-NN_FIELDS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma', 'sigma',
-             'law')
-"""The RbfConfig fields that define what the add-on computes (checked against the NN's
-description; ``name`` and ``ts_s`` are labels)."""
 
 
 class ReplayError(RuntimeError):
@@ -346,24 +340,26 @@ def republish(path: str | Path, *, rate: float | None = None,
 # --------------------------------------------------------------------------------------------
 
 def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> list[str]:
-    """``-p`` overrides that make an ``nn_node`` run exactly ``config`` (RbfConfig fields).
+    """``-p`` overrides that make an ``nn_node`` run exactly ``config`` (a recorded add-on
+    configuration dict: its fields and ``kind``, an RBF configuration without one).
 
-    A known configuration name is passed as ``config`` (so the node's ``ts_s`` check
-    applies); every field is passed explicitly, so the node runs the recorded values even if
-    the named configuration changed since. With ``run_id`` the node joins that run only.
+    The kind is passed as ``kind`` and a known configuration name as ``config`` (so the node's
+    ``ts_s`` check applies); every field is passed explicitly, so the node runs the recorded
+    values even if the named configuration changed since (recorded configurations without
+    the newer fields, e.g. the RBF's reading labels, take their defaults). With ``run_id``
+    the node joins that run only.
     """
     from hdd_common.params_yaml import ros_overrides
-    from hdd_nn.rbf import CONFIG_NAMES
 
-    name = config.get('name') or ''
-    p: dict[str, object] = {'config': name if name in CONFIG_NAMES else 'custom',
+    cfg = registry.config_from_dict(config)
+    part = registry.compensator_for(cfg)
+    name = cfg.name or ''
+    p: dict[str, object] = {'kind': part.name,
+                            'config': name if name in part.configs else 'custom',
                             'ts_s': float(ts_s)}
-    for f in ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma'):
-        p[f] = [float(v) for v in config[f]]
-    p.update(sigma=float(config['sigma']), law=str(config.get('law', 'descent')),
-             # the reading labels (bags from before issue 10 have none: the defaults)
-             width_reading=str(config.get('width_reading', '')),
-             input_unit=str(config.get('input_unit', 'um')))
+    for spec in part.params:
+        v = getattr(cfg, spec.name)
+        p[spec.name] = list(v) if isinstance(v, tuple) else v
     if run_id:
         p['run_id'] = run_id
     return ros_overrides(p)
@@ -379,30 +375,35 @@ def nn_node_command(config: dict, ts_s: float, *, run_id: str | None = None,
 
 
 def drive_config(recorded: dict | None, name: str | None = None,
-                   config_json: str | None = None, law: str | None = None) -> dict:
-    """The RBF configuration to drive with, validated, as a dict of RbfConfig fields.
+                 config_json: str | None = None, law: str | None = None) -> dict:
+    """The add-on configuration to drive with, validated, as a dict of its fields.
 
     Parameters
     ----------
     recorded : dict or None
-        The bag's ``hdd_servo.nn_config``.
+        The bag's ``hdd_servo.nn_config`` (its ``kind``; none: an RBF configuration).
     name : str, optional
-        A named configuration (:data:`hdd_nn.rbf.CONFIG_NAMES`) instead of the recorded one.
+        A registered add-on kind or named configuration (``--nn`` names) instead of the
+        recorded one.
     config_json : str, optional
-        JSON object text, or the path of a JSON file, of RbfConfig fields; fields not given
-        come from ``name``/the recorded configuration.
+        JSON object text, or the path of a JSON file, of the configuration's fields (and
+        ``kind``); fields not given come from ``name``/the recorded configuration.
     law : str, optional
-        Weight-law direction override.
+        Weight-law direction override (an add-on with a ``law`` field, the RBF's).
+
+    Returns
+    -------
+    dict
+        The configuration's fields, and ``kind`` unless it is an RBF configuration given
+        without one.
 
     Raises
     ------
     ValueError
         One line naming the bad value.
     """
-    from hdd_nn.rbf import RbfConfig, named_config
-
     if name is not None:
-        base = to_jsonable(named_config(name))
+        base = registry.config_dict(registry.resolve_config(name))
     elif recorded is not None:
         base = dict(recorded)
     else:
@@ -421,30 +422,44 @@ def drive_config(recorded: dict | None, name: str | None = None,
             raise ValueError(f'--config-json: not JSON ({exc.msg}): {config_json!r}') from None
         if not isinstance(extra, dict):
             raise ValueError(f'--config-json must be a JSON object, got {config_json!r}')
-        names = {f.name for f in dataclasses.fields(RbfConfig)}
-        unknown = sorted(set(extra) - names)
+        kind = extra.get('kind') or (base or {}).get('kind') or registry.LEGACY_COMPENSATOR
+        names = {f.name for f in dataclasses.fields(registry.compensator(kind).config_type)}
+        unknown = sorted(set(extra) - names - {'kind'})
         if unknown:
             raise ValueError(f'--config-json: unknown field {unknown[0]!r} (fields: '
                              f'{", ".join(sorted(names))})')
+        if base is not None and extra.get('kind', base.get('kind')) != base.get('kind'):
+            base = None  # another kind: its own fields only
         base = {**(base or {}), **extra}
         if 'name' not in extra and (name is not None or recorded is not None):
             base['name'] = 'custom'
     if base is None:
         raise ValueError('the bag was recorded without the NN add-on: give --config NAME or '
                          '--config-json')
+    kind = base.get('kind') or registry.LEGACY_COMPENSATOR
+    part = registry.compensator(kind)
     if law is not None:
+        if 'law' not in {f.name for f in dataclasses.fields(part.config_type)}:
+            raise ValueError(f'--law {law!r}: the {part.title} add-on has no weight law')
         base['law'] = law
     try:
-        cfg = hbag.nn_config_from_dict(base)
+        cfg = part.from_dict(base)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f'invalid RBF configuration: {exc}') from None
-    return to_jsonable(cfg)
+        raise ValueError(f'invalid {part.title} configuration: {exc}') from None
+    out = to_jsonable(cfg)
+    if 'kind' in base or kind != registry.LEGACY_COMPENSATOR:
+        out['kind'] = kind
+    return out
 
 
 def config_difference(announced: dict, requested: dict) -> tuple[str, object, object] | None:
-    """The first of :data:`NN_FIELDS` in which two RbfConfig dicts differ, as ``(field,
-    announced, requested)``; None if they compute the same."""
-    for f in NN_FIELDS:
+    """The first parameter field in which two configuration dicts of one add-on kind differ,
+    as ``(field, announced, requested)`` (``kind`` first); None if they compute the same
+    (``name`` and ``ts_s`` are labels)."""
+    kinds = [d.get('kind') or registry.LEGACY_COMPENSATOR for d in (announced, requested)]
+    if kinds[0] != kinds[1]:
+        return 'kind', kinds[0], kinds[1]
+    for f in (p.name for p in registry.compensator(kinds[0]).params):
         a, r = announced.get(f), requested.get(f)
         if isinstance(a, (list, tuple)) or isinstance(r, (list, tuple)):
             a = list(a) if a is not None else None
@@ -795,10 +810,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--out', type=Path, metavar='NEW_BAG',
                    help='with --drive: bag for the node outputs (must not exist)')
     p.add_argument('--config', metavar='NAME', default=None,
-                   help='with --drive: named RBF configuration instead of the recorded one')
+                   help='with --drive: an add-on kind or named configuration (as --nn of '
+                        'simulate.py) instead of the recorded one')
     p.add_argument('--config-json', metavar='JSON', default=None,
-                   help='with --drive: RBF configuration fields as a JSON object or file, '
-                        'over the recorded (or --config) one')
+                   help="with --drive: add-on configuration fields (and 'kind') as a JSON "
+                        'object or file, over the recorded (or --config) one')
     p.add_argument('--law', choices=('descent', 'printed'), default=None,
                    help='with --drive: weight-law direction override')
     p.add_argument('--use-running-node', action='store_true',
@@ -851,10 +867,9 @@ def main(argv: list[str] | None = None) -> int:
         except hbag.BagPathError as exc:
             p.error(f'--out: {exc}')
         if args.config is not None:
-            from hdd_nn.rbf import CONFIG_NAMES
-            if args.config not in CONFIG_NAMES:
-                p.error(f'--config must be one of {", ".join(CONFIG_NAMES)}, got '
-                        f'{args.config!r}')
+            names = registry.compensator_names()
+            if args.config not in names:
+                p.error(f'--config must be one of {", ".join(names)}, got {args.config!r}')
         try:
             cfg = drive_config(rec.nn_config_dict, args.config, args.config_json, args.law)
         except ValueError as exc:
@@ -900,8 +915,8 @@ def _republish_cli(args, rec: hbag.RecordedRun, topics: list[str], where: str) -
 
 
 def _drive_cli(args, rec: hbag.RecordedRun, cfg: dict, where: str) -> int:
-    print(f'replay: driving nn ({cfg.get("name")}, {len(cfg["gamma"])} nodes, law '
-          f'{cfg["law"]}) open loop with {args.bag} ({rec.label}) on {where}', flush=True)
+    print(f'replay: driving nn {registry.config_label(cfg)} open loop with {args.bag} '
+          f'({rec.label}) on {where}', flush=True)
     res = drive_nn(args.bag, args.out, cfg, start_node=not args.use_running_node,
                    timeout_s=args.timeout,
                    progress=lambda s: print(f'replay: {s}', flush=True))

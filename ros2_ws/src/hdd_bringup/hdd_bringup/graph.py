@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from hdd_bringup.processes import die_with, stop_groups
+from hdd_common import registry
 from hdd_common.describe import new_run_id
 from hdd_common.params_yaml import ros_overrides, write_params_file
 from hdd_common.scenario import StepScenario
@@ -428,48 +429,42 @@ Scenario = StepScenario | SpinStandScenario
 def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
                         trace_path: str | Path = '', timeout_s: float = 10.0,
                         startup_timeout_s: float = 60.0, wait_for_recorder: bool = False,
-                        record_weights: bool = False,
-                        run_id: str = '') -> dict[str, dict[str, Any]]:
+                        record_weights: bool = False, run_id: str = '',
+                        controller: str = '') -> dict[str, dict[str, Any]]:
     """Parameters of the plant, controller and NN nodes for one scenario.
 
-    The NN section is present only when ``scenario.nn != 'off'``. For a
-    :class:`StepScenario` the plant is the Peng model and the controller the paper's PID with
-    its default gains, as in :func:`hdd_studies.section5.loop.simulate`; for a
-    :class:`SpinStandScenario` the plant is the spin stand (``plant_model: spinstand``, every
-    scenario field) and the controller the Section 6 one, as in
-    :func:`hdd_studies.spinstand.loops.stepwise_run`. The
+    The plant is the registered model whose scenarios are of the scenario's type (every
+    scenario field a parameter), the controller ``controller`` or the model's default kind with
+    its default parameters: for a :class:`StepScenario` the Peng model and the paper's PID, as
+    in :func:`hdd_studies.section5.loop.simulate`; for a :class:`SpinStandScenario` the spin
+    stand and the Section 6 controller, as in :func:`hdd_studies.spinstand.loops.stepwise_run`.
+    The NN section is present only when ``scenario.nn != 'off'``: ``kind`` the add-on kind
+    ``scenario.nn`` names (itself or a named configuration of it) and ``config`` that name. The
     peers wait longer for the plant than the plant waits for them, so that a dead peer is
     reported by the plant (naming topic and step) before a peer gives up on the silent plant.
     With ``run_id`` the plant announces that id and the peers join that run only.
     """
     use_nn = scenario.nn != 'off'
     peer_timeout_s = peer_timeout(timeout_s)
+    part = registry.plant_for(scenario)
     run = {'use_nn': use_nn, 'timeout_s': timeout_s, 'startup_timeout_s': startup_timeout_s,
            'wait_for_recorder': wait_for_recorder, 'trace_path': str(trace_path),
            'record_weights': record_weights, 'run_id': run_id}
-    if isinstance(scenario, SpinStandScenario):
-        plant = {'plant_model': 'spinstand', 'ts_s': scenario.ts_s,
-                 'demand': scenario.demand, 'amplitude_um': scenario.amplitude_um,
-                 'frequency_hz': scenario.frequency_hz, 'step_time_s': scenario.step_time_s,
-                 'duration_s': scenario.duration_s, 'disturbance': scenario.disturbance,
-                 'pivot_scaling': scenario.pivot_scaling, 'rro': scenario.rro,
-                 'windage': scenario.windage, 'noise': scenario.noise, 'seed': scenario.seed,
-                 **run}
-        kind = 'section6'
-    else:
-        plant = {'ts_s': scenario.ts_s, 'disturbance': scenario.disturbance,
-                 'amplitude_um': scenario.amplitude_um, 'step_time_s': scenario.step_time_s,
-                 'duration_s': scenario.duration_s, **run}
-        kind = 'pid'
+    plant = {'plant_model': part.name,
+             **{f: getattr(scenario, f) for f in part.scenario_fields()}, **run}
     if substeps is not None:
         plant['substeps'] = int(substeps)
     out = {'plant': plant,
-           'controller': {'kind': kind, 'ts_s': scenario.ts_s, 'timeout_s': peer_timeout_s,
-                          'startup_timeout_s': startup_timeout_s, 'run_id': run_id}}
+           'controller': {'kind': controller or part.controller, 'ts_s': scenario.ts_s,
+                          'timeout_s': peer_timeout_s, 'startup_timeout_s': startup_timeout_s,
+                          'run_id': run_id}}
     if use_nn:
-        out['nn'] = {'config': scenario.nn, 'ts_s': scenario.ts_s,
-                     'timeout_s': peer_timeout_s, 'startup_timeout_s': startup_timeout_s,
-                     'run_id': run_id}
+        kind = registry.config_owner(scenario.nn)
+        if kind is None:  # an unknown name: the node refuses it in one line
+            kind = registry.DEFAULTS['compensator']
+        out['nn'] = {'kind': kind, 'config': '' if scenario.nn == kind else scenario.nn,
+                     'ts_s': scenario.ts_s, 'timeout_s': peer_timeout_s,
+                     'startup_timeout_s': startup_timeout_s, 'run_id': run_id}
     return out
 
 
@@ -533,7 +528,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  extra: Sequence[tuple[str, Sequence[str]]] = (),
                  wait_for_recorder: bool = False, record_weights: bool = False,
                  executables: Mapping[str, str | Path] | None = None,
-                 run_id: str | None = None, placement: Placement | None = None) -> GraphRun:
+                 run_id: str | None = None, placement: Placement | None = None,
+                 controller: str = '') -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -567,6 +563,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         NN join that run only; give a recorder in ``extra`` the same id.
     placement : Placement, optional
         Where each process runs (see :class:`NodeGraph`), e.g. one network namespace each.
+    controller : str
+        The controller kind (default: the plant model's, see :func:`scenario_parameters`).
 
     Raises
     ------
@@ -583,7 +581,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                                      timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
                                      wait_for_recorder=wait_for_recorder,
                                      record_weights=record_weights,
-                                     run_id=run_id or new_run_id())
+                                     run_id=run_id or new_run_id(), controller=controller)
         pfile = write_params_file(g.log_dir / 'params.yaml', params)
         files = node_params_files(scenario, pfile)
         (g.log_dir / 'domain_id').write_text(f'{g.domain_id}\n')

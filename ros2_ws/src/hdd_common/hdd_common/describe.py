@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from hdd_common.registry import LEGACY_COMPENSATOR
+
 
 def to_jsonable(v: Any) -> Any:
     """Dataclasses, tuples and numpy values as plain JSON-able dicts, lists and scalars."""
@@ -67,7 +69,7 @@ def plant_description(model: str, scenario: Any, plant_params: Any, *, use_nn: b
     Parameters
     ----------
     model : str
-        ``'peng'`` or ``'spinstand'``.
+        The registered plant model.
     scenario : dataclass
         ``StepScenario`` or ``SpinStandScenario`` (its ``ts_s`` and ``n_steps`` are used).
     plant_params : dataclass
@@ -79,40 +81,57 @@ def plant_description(model: str, scenario: Any, plant_params: Any, *, use_nn: b
             bool(wait_for_recorder), config_to_json(scenario), config_to_json(plant_params))
 
 
+PID_GAINS = ('kp_v_per_um', 'kd_v_s_per_um', 'ki_v_per_um_s', 'n_filter')
+"""The PID gain fields of ``ControllerDescription`` (NaN for a controller without them)."""
+
+
 def controller_description(kind: str, ctrl: Any, params: dict[str, Any]) -> tuple:
     """The ``ControllerDescription`` fields after ``run_id``.
 
     Parameters
     ----------
     kind : str
-        ``'pid'`` or ``'section6'``.
-    ctrl : PidController or SosController
+        The registered controller kind.
+    ctrl : Controller
         The controller core; C(z) is announced as second-order sections (rows
-        ``[b0 b1 b2 1 a1 a2]``): the SOS controller's own, the PID's one section.
+        ``[b0 b1 b2 1 a1 a2]``): its ``sos``, else its ``transfer_function()`` of degree 2,
+        else none (a controller that is not one linear filter).
     params : dict
-        The node's controller parameters (``ts_s`` and the PID gains).
+        ``ts_s`` and the kind's own parameter values (all of them go into ``params_json``).
     """
-    pid = kind == 'pid'
-    gains = [float(params[n]) if pid else math.nan
-             for n in ('kp_v_per_um', 'kd_v_s_per_um', 'ki_v_per_um_s', 'n_filter')]
-    sos = (np.asarray(ctrl.sos, dtype=float) if hasattr(ctrl, 'sos')
-           else np.concatenate(ctrl.transfer_function()))  # degree 2 over 2, den[0] = 1
-    sos = sos.ravel().tolist()
+    gains = [float(params[n]) if n in params else math.nan for n in PID_GAINS]
+    if hasattr(ctrl, 'sos'):
+        sos = np.asarray(ctrl.sos, dtype=float).ravel().tolist()
+    elif hasattr(ctrl, 'transfer_function'):
+        sos = np.concatenate(ctrl.transfer_function()).ravel().tolist()  # den[0] = 1
+    else:
+        sos = []
     body = {'kind': kind, 'ts_s': float(params['ts_s'])}
-    if pid:
-        body.update(zip(('kp_v_per_um', 'kd_v_s_per_um', 'ki_v_per_um_s', 'n_filter'), gains,
-                        strict=True))
+    body.update((k, to_jsonable(v)) for k, v in params.items() if k != 'ts_s')
     return (kind, float(params['ts_s']), *gains, sos, config_to_json(body))
 
 
 NN_ARRAYS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+"""The per-node array fields of ``NnDescription`` (the RBF's; empty for an add-on without
+them)."""
 
 
 def nn_description(cfg: Any) -> tuple:
-    """The ``NnDescription`` fields after ``run_id``, from an ``RbfConfig``."""
-    return (cfg.name, _nan_if_none(cfg.ts_s), *(list(map(float, getattr(cfg, f)))
-                                                 for f in NN_ARRAYS),
-            float(cfg.sigma), cfg.law, config_to_json(cfg))
+    """The ``NnDescription`` fields after ``run_id``, from an add-on configuration.
+
+    ``config_json`` holds every field of the configuration and, but for an RBF configuration
+    (:data:`hdd_common.registry.LEGACY_COMPENSATOR`, whose descriptions have always been
+    read as such), its ``kind`` (the class attribute every registered configuration has); the
+    typed fields are the RBF's and stay empty (NaN, ``''``) where a configuration has no such
+    field.
+    """
+    body = to_jsonable(cfg)
+    if type(cfg).kind != LEGACY_COMPENSATOR:
+        body['kind'] = type(cfg).kind
+    return (cfg.name, _nan_if_none(cfg.ts_s),
+            *(list(map(float, getattr(cfg, f, ()))) for f in NN_ARRAYS),
+            float(getattr(cfg, 'sigma', math.nan)), str(getattr(cfg, 'law', '')),
+            config_to_json(body))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -71,3 +71,31 @@ class Compensator(Protocol):
 
     def update(self, y_um: float, d_um: float) -> tuple[float, float]:
         """``(u_NL(k), f_hat(k))`` (V) from y(k) and d(k); commits the weight update."""
+
+
+@runtime_checkable
+class Scenario(Protocol):
+    """One run of a plant model: its sample period, length and demand (a frozen dataclass with
+    an ``nn`` field naming the add-on, validated in ``__post_init__``)."""
+
+    ts_s: float
+    nn: str
+
+    @property
+    def n_steps(self) -> int:
+        """Number of samples k = 0 .. n_steps - 1."""
+
+    def demand_um(self, k: int) -> float:
+        """Demand d(k), um."""
+
+
+def members(protocol: type) -> tuple[str, ...]:
+    """The attribute and method names a protocol demands."""
+    names = [n for n in vars(protocol) if not n.startswith('_')]
+    names += [n for n in getattr(protocol, '__annotations__', {}) if n not in names]
+    return tuple(names)
+
+
+def missing(obj: Any, protocol: type) -> list[str]:
+    """The members of ``protocol`` that ``obj`` lacks (empty: it satisfies the protocol)."""
+    return [n for n in members(protocol) if not hasattr(obj, n)]

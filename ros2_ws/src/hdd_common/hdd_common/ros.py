@@ -24,12 +24,10 @@ import faulthandler
 import importlib
 import math
 import os
-import re
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -41,8 +39,15 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
 
-from hdd_common import topics, wire
+from hdd_common import registry, topics, wire
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from hdd_common.params import (  # noqa: F401 - re-exported: the nodes' parameter API
+    ParameterError,
+    ParamSpec,
+    core_error,
+    require,
+    require_positive_finite,
+)
 from hdd_common.stamps import sec_nanosec_to_step, step_to_sec_nanosec
 
 # --------------------------------------------------------------------------------------------
@@ -466,97 +471,6 @@ class InputWaiter:
 # Parameters
 # --------------------------------------------------------------------------------------------
 
-class ParameterError(ValueError):
-    """An invalid parameter; the message names the parameter and its value."""
-
-
-_KINDS = ('double', 'integer', 'bool', 'string', 'double_array', 'string_array')
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One declared parameter.
-
-    Parameters
-    ----------
-    name : str
-        Parameter name (the same as the core's dataclass field where there is one, so the
-        core's validation messages name the parameter).
-    default : object
-        Default value; its Python type fixes the kind unless ``kind`` is given.
-    description : str
-        ``ParameterDescriptor.description`` (with the unit).
-    kind : str
-        One of ``double``, ``integer``, ``bool``, ``string``, ``double_array``,
-        ``string_array``; inferred from ``default`` when empty.
-    """
-
-    name: str
-    default: Any
-    description: str
-    kind: str = ''
-
-    def resolved_kind(self) -> str:
-        """The kind, inferred from the default if not given."""
-        if self.kind:
-            if self.kind not in _KINDS:
-                raise ValueError(f'unknown parameter kind {self.kind!r}')
-            return self.kind
-        d = self.default
-        if isinstance(d, bool):
-            return 'bool'
-        if isinstance(d, int):
-            return 'integer'
-        if isinstance(d, float):
-            return 'double'
-        if isinstance(d, str):
-            return 'string'
-        if isinstance(d, (list, tuple)) and d and all(isinstance(v, str) for v in d):
-            return 'string_array'
-        return 'double_array'
-
-
-def _coerce(spec: ParamSpec, kind: str, value: Any) -> Any:
-    """Check one value against its kind; ints are accepted where doubles are expected."""
-    def bad(expect: str) -> ParameterError:
-        return ParameterError(f'parameter {spec.name}={value!r}: expected {expect}')
-
-    def is_num(v: Any) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-    if kind == 'double':
-        if not is_num(value):
-            raise bad('a number')
-        return float(value)
-    if kind == 'integer':
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise bad('an integer')
-        return value
-    if kind == 'bool':
-        if not isinstance(value, bool):
-            raise bad('true or false')
-        return value
-    if kind == 'string':
-        if not isinstance(value, str):
-            # YAML 1.1 reads off/on/yes/no as booleans.
-            raise bad("a string (quote it: 'off')" if isinstance(value, bool) else 'a string')
-        return value
-    if value is None:  # ``name:=[]`` arrives as an unset parameter
-        return ()
-    seq = list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
-    if seq is None:
-        raise bad('an array')
-    if kind == 'double_array':
-        if not all(is_num(v) for v in seq):
-            raise bad('an array of numbers')
-        return tuple(float(v) for v in seq)
-    if not all(isinstance(v, str) for v in seq):
-        raise bad('an array of strings')
-    return tuple(seq)
-
-
 def declare_parameters(node: Node, specs: Iterable[ParamSpec],
                        check_unknown: bool = True) -> dict[str, Any]:
     """Declare every parameter (read-only, with its description) and return checked values.
@@ -594,7 +508,7 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
                 param = node.declare_parameter(spec.name, default, descriptor)
         except Exception as exc:  # rclpy raises several types for bad overrides
             raise ParameterError(f'parameter {spec.name}: {exc}') from None
-        values[spec.name] = _coerce(spec, kind, param.value)
+        values[spec.name] = spec.validate(param.value)
     if not check_unknown:
         return values
     # rclpy keeps the parsed overrides here; there is no public accessor.
@@ -606,6 +520,24 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
         raise ParameterError(f'parameter {unknown[0]}={value!r}: not a parameter of '
                              f'{node.get_name()} (known: {", ".join(s.name for s in specs)})')
     return values
+
+
+def declare_part(node: Node, spec: ParamSpec, kind: str) -> Any:
+    """Declare the parameter ``spec`` that picks a registered part of ``kind`` (a node's
+    ``kind``, the plant's ``plant_model``) and return that part, before the part's own
+    parameters are declared.
+
+    Raises
+    ------
+    ParameterError
+        ``parameter NAME=VALUE: must be one of ...`` (or the broken part's problem line).
+    """
+    name = declare_parameters(node, (spec,), check_unknown=False)[spec.name]
+    try:
+        return registry.parts(kind)[name]
+    except KeyError:
+        raise ParameterError(f'parameter {spec.name}={name!r}: '
+                             f'{registry.refusal(kind, name)}') from None
 
 
 def params_files(args: Sequence[str]) -> list[str]:
@@ -662,37 +594,6 @@ def check_params_files(node_name: str, args: Sequence[str]) -> None:
                              f'{node_name!r}')
 
 
-def require(ok: bool, name: str, value: Any, condition: str) -> None:
-    """Raise :class:`ParameterError` naming ``name`` and ``value`` unless ``ok``."""
-    if not ok:
-        raise ParameterError(f'parameter {name}={value!r}: must be {condition}')
-
-
-def require_positive_finite(values: dict[str, Any], *names: str) -> None:
-    """Every named double must be positive and finite."""
-    for n in names:
-        v = values[n]
-        require(math.isfinite(v) and v > 0.0, n, v, 'positive and finite')
-
-
-def core_error(exc: ValueError, values: dict[str, Any]) -> ParameterError:
-    """Turn a core dataclass's ValueError into a :class:`ParameterError`.
-
-    The cores name the offending field; where the field is also a parameter its value is
-    repeated so the line reads ``parameter NAME=VALUE: <core message>``.
-    """
-    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    hits = []
-    for name in values:
-        m = re.search(rf'(?<![\w.]){re.escape(name)}(?![\w])', text)
-        if m:
-            hits.append((m.start(), -len(name), name))
-    if hits:
-        name = min(hits)[2]  # the first parameter the message names
-        return ParameterError(f'parameter {name}={values[name]!r}: {text}')
-    return ParameterError(text)
-
-
 # --------------------------------------------------------------------------------------------
 # main() wrapper
 # --------------------------------------------------------------------------------------------
@@ -737,7 +638,8 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
 
     Exit codes: 0 when the run ended normally, 1 on a run-time failure (:class:`NodeError`,
     :class:`LockstepTimeoutError`), 2 on an invalid parameter (one line ``<node>: invalid
-    parameter ...`` before any topic is created), 130 on SIGINT/SIGTERM.
+    parameter ...`` before any topic is created) or a broken registry part (one line
+    ``<node>: error: ...``), 130 on SIGINT/SIGTERM.
     """
     try:  # before rcl parses them (its own error is a log line plus a traceback)
         check_params_files(node_name, sys.argv if args is None else args)
@@ -757,6 +659,9 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         code = node.run()
     except ParameterError as exc:
         _say(node_name, f'invalid {exc}')
+        code = EXIT_USAGE
+    except registry.RegistryError as exc:  # a broken plug-in part: one line, like a bad parameter
+        _say(node_name, f'error: {exc}')
         code = EXIT_USAGE
     except (LockstepTimeoutError, NodeError) as exc:
         _say(node_name, f'error: {exc}')

@@ -18,14 +18,26 @@ NODE_NAMES = ('plant', 'controller', 'nn', 'recorder')
 """The nodes of the graph; a parameter file section must name one of them (or ``/**``)."""
 
 
+ROLES = ('plant', 'controller', 'nn', 'recorder')
+"""Who publishes a topic: the node of that name (the plant's topics are pinned to the
+plant's participant, a peer's to the publisher that answered the run's hello)."""
+
+
 @dataclass(frozen=True)
 class Topic:
-    """One topic of the graph: name, ROS type, and whether the loop waits for it."""
+    """One topic of the graph: name, ROS type, whether the loop waits for it, who publishes it
+    (one of :data:`ROLES`)."""
 
     name: str
     type: str
     lockstep: bool
     description: str
+    publisher: str = 'plant'
+
+    def __post_init__(self) -> None:
+        if self.publisher not in ROLES:
+            raise ValueError(f'topic {self.name}: publisher must be one of {", ".join(ROLES)}, '
+                             f'got {self.publisher!r}')
 
 
 IF = 'hdd_interfaces/msg'
@@ -35,13 +47,13 @@ MEASUREMENT = Topic(
     'plant -> controller, NN: y_um = y(k), d_um = d(k); hello probes of the start handshake')
 U_LINEAR = Topic(
     f'{NAMESPACE}/u_linear', f'{IF}/Control', True,
-    'controller -> plant: u_v = u_L(k), V')
+    'controller -> plant: u_v = u_L(k), V', 'controller')
 U_NN = Topic(
     f'{NAMESPACE}/u_nn', f'{IF}/Control', True,
-    'NN -> plant: u_v = u_NL(k), V')
+    'NN -> plant: u_v = u_NL(k), V', 'nn')
 NN_STATE = Topic(
     f'{NAMESPACE}/nn_state', f'{IF}/NnState', False,
-    'NN: f_hat_v = f_hat(k), weights_v = w(k), the weights that produced u_NL(k)')
+    'NN: f_hat_v = f_hat(k), weights_v = w(k), the weights that produced u_NL(k)', 'nn')
 PLANT_TRUTH = Topic(
     f'{NAMESPACE}/plant_truth', f'{IF}/PlantTruth', False,
     'plant: pivot_um, pivot_velocity_um_s at t_k and f_true_v, the mean true f_V over '
@@ -57,7 +69,7 @@ RUN_END = Topic(
 RECORDER_ACK = Topic(
     f'{NAMESPACE}/recorder_ack', f'{IF}/RecorderAck', True,
     'recorder -> plant: stamped t_k once every per-sample message of sample k is written; the '
-    'plant waits for ack(k-1) before integrating step k, so nothing is dropped')
+    'plant waits for ack(k-1) before integrating step k, so nothing is dropped', 'recorder')
 
 PLANT_DESCRIPTION = Topic(
     f'{NAMESPACE}/description/plant', f'{IF}/PlantDescription', False,
@@ -65,16 +77,19 @@ PLANT_DESCRIPTION = Topic(
     '(transient local, before step 0)')
 CONTROLLER_DESCRIPTION = Topic(
     f'{NAMESPACE}/description/controller', f'{IF}/ControllerDescription', False,
-    'controller: the run it joined, its kind and parameters (transient local)')
+    'controller: the run it joined, its kind and parameters (transient local)', 'controller')
 NN_DESCRIPTION = Topic(
     f'{NAMESPACE}/description/nn', f'{IF}/NnDescription', False,
-    'NN: the run it joined and its whole RbfConfig (transient local)')
+    'NN: the run it joined and its whole RbfConfig (transient local)', 'nn')
 
 PER_SAMPLE_TOPICS = (MEASUREMENT, U_LINEAR, U_NN, NN_STATE, PLANT_TRUTH, CLOCK)
 DESCRIPTION_TOPICS = (PLANT_DESCRIPTION, CONTROLLER_DESCRIPTION, NN_DESCRIPTION)
 LATCHED_TOPICS = (RUN_END, *DESCRIPTION_TOPICS)
 """Reliable, transient local: a node that subscribes late still gets the last message."""
 ALL_TOPICS = (*PER_SAMPLE_TOPICS, RUN_END, RECORDER_ACK, *DESCRIPTION_TOPICS)
+SAMPLE_ORDER = (MEASUREMENT, CLOCK, PLANT_TRUTH, U_LINEAR, U_NN, NN_STATE, RECORDER_ACK)
+"""The per-sample topics (and the recorder's ack) in the order they are published within one
+sample: the plant's, then the controller's, the NN's, the recorder's (a replay keeps it)."""
 
 # Reliable keep-last with a depth far above the one message in flight per topic: lockstep
 # never has more than one unanswered sample, so nothing is ever dropped, and keep-last never

@@ -18,34 +18,37 @@ from __future__ import annotations
 
 import sys
 
-from hdd_common import topics, wire
+from hdd_common import registry, topics, wire
 from hdd_common.describe import controller_description
 from hdd_common.ros import (
     NodeError,
-    ParameterError,
     ParamSpec,
     ReactiveNode,
     core_error,
     declare_parameters,
+    declare_part,
     require_positive_finite,
     run_node,
 )
 from hdd_controller.linear import PidParams
-from hdd_controller.registry import CONTROLLERS, build_controller
 
 NODE_NAME = 'controller'
 
-_PID = PidParams()
-PARAMS = (
-    ParamSpec('kind', next(iter(CONTROLLERS)),
-              'controller: ' + '; '.join(f"'{k}', {d}" for k, (d, _) in CONTROLLERS.items())),
-    ParamSpec('ts_s', _PID.ts_s, 'sample period T_s, s (must equal the plant\'s)'),
-    ParamSpec('kp_v_per_um', _PID.kp_v_per_um, 'PID proportional gain k_p, V/um'),
-    ParamSpec('kd_v_s_per_um', _PID.kd_v_s_per_um, 'PID derivative gain k_d, V s/um'),
-    ParamSpec('ki_v_per_um_s', _PID.ki_v_per_um_s, 'PID integral gain k_i, V/(um s)'),
-    ParamSpec('n_filter', _PID.n_filter, 'PID derivative filter parameter N (> 0)'),
+BASE_PARAMS = (
+    ParamSpec('ts_s', PidParams().ts_s, 'sample period T_s, s (must equal the plant\'s)',
+              unit='s'),
     *ReactiveNode.PEER_PARAMS,
 )
+
+
+def kind_param() -> ParamSpec:
+    """The ``kind`` parameter: every registered controller kind, the default first."""
+    return registry.kind_parameter('kind', 'controller')
+
+
+PARAMS = registry.union_params('controller', kind_param(), *BASE_PARAMS)
+"""Every parameter the node can declare: ``kind``, ``ts_s``, the timeouts and every registered
+kind's own parameters (a node declares ``kind`` and the parameters of its kind)."""
 
 
 class ControllerNode(ReactiveNode):
@@ -56,12 +59,16 @@ class ControllerNode(ReactiveNode):
 
     def configure(self) -> None:
         """Declare and validate the parameters, build the controller, create the topics."""
-        v = declare_parameters(self, PARAMS)
-        if v['kind'] not in CONTROLLERS:
-            raise ParameterError(f"parameter kind={v['kind']!r}: must be one of "
-                                 f"{', '.join(CONTROLLERS)}")
+        # Two passes: the kind decides which parameters exist.
+        kind_spec = kind_param()
+        part = declare_part(self, kind_spec, 'controller')
+        kind = part.name
+        v = declare_parameters(self, (kind_spec, *BASE_PARAMS, *part.params))
+        values = {'ts_s': v['ts_s'], **{p.name: v[p.name] for p in part.params}}
         try:
-            self.ctrl = build_controller(v['kind'], v)
+            self.ctrl = part.build(values)
+        except registry.RegistryError:
+            raise
         except ValueError as exc:
             raise core_error(exc, v) from None
         require_positive_finite(v, 'timeout_s', 'startup_timeout_s')
@@ -70,11 +77,11 @@ class ControllerNode(ReactiveNode):
         self.startup_timeout_s = v['startup_timeout_s']
         self.join_run_id = v['run_id']
         self.ctrl.reset()
-        self._description = controller_description(v['kind'], self.ctrl, v)
+        self._description = controller_description(kind, self.ctrl, values)
         (self._pub,) = self.create_peer_topics([topics.U_LINEAR],
                                                topics.CONTROLLER_DESCRIPTION)
         self._pack = wire.CONTROL.encode
-        self.get_logger().info(f"{v['kind']} controller, ts_s={self.ts_s!r}: waiting for the "
+        self.get_logger().info(f"{kind} controller, ts_s={self.ts_s!r}: waiting for the "
                                'plant')
 
     def description(self) -> tuple:

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from hdd_common.params_yaml import yaml_value
+from hdd_nn.parts import RBF_ARRAYS
 from hdd_nn.rbf import TABLE2_NODE_SETS, named_config
 
 __all__ = ['FILES', 'NODE_NAME', 'params_yaml', 'write_all']
@@ -22,9 +23,6 @@ NODE_NAME = 'nn'
 
 FILES = {name: f"spinstand_{name.removeprefix('table2-')}.yaml" for name in TABLE2_NODE_SETS}
 """Configuration name -> file name (spinstand_node5.yaml, ..._nodes235, ..._nodes145, ..._all9)."""
-
-_FIELDS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
-
 
 def params_yaml(name: str) -> str:
     """The parameter file text of one Table 2 configuration (every field explicit)."""
@@ -40,7 +38,7 @@ def params_yaml(name: str) -> str:
         '  ros__parameters:',
     ]
     values = {'config': name, 'ts_s': float(cfg.ts_s),
-              **{f: [float(v) for v in getattr(cfg, f)] for f in _FIELDS},
+              **{f: [float(v) for v in getattr(cfg, f)] for f in RBF_ARRAYS},
               'sigma': float(cfg.sigma), 'law': cfg.law, 'width_reading': cfg.width_reading,
               'input_unit': cfg.input_unit}
     lines += [f'    {k}: {yaml_value(v)}' for k, v in values.items()]

@@ -19,8 +19,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from hdd_common.registry import NO_ADDON
 
 __all__ = [
     'CONFIG_NAMES',
@@ -109,6 +112,9 @@ class RbfConfig:
         ``'um'`` or ``'ldv-volt'`` (the LDV signal at 2 um/V; the um fields above are already
         converted). A label; the loop reads the controller's input unit from it.
     """
+
+    kind: ClassVar[str] = 'rbf'
+    """The add-on kind (registry name, :mod:`hdd_nn.parts`)."""
 
     centers_y_um: tuple[float, ...]
     centers_dy_um: tuple[float, ...]
@@ -455,7 +461,7 @@ CONFIG_NAMES: tuple[str, ...] = ('paper-sim', *TABLE2_NODE_SETS, *S5_CONFIGS)
 """Names accepted by :func:`named_config`: the one registry of NN configurations that every
 node, script, study and the recorder resolve names in."""
 
-NO_NN = ('off', 'linear')
+NO_NN = NO_ADDON
 """Names that mean "no add-on" (a scenario's ``nn='off'``, the studies' 'linear' loop)."""
 
 

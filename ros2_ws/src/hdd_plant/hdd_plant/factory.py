@@ -1,69 +1,34 @@
-"""The plant models by name: the one place that turns a run's parameter values into its
-scenario and its plant object (``docs/plant.md``).
+"""The plant models by name, as the plant node, the in-process loops and the studies build them.
 
-The plant node maps its ROS parameters onto :func:`build_plant` and nothing more, as the
-controller node does with :func:`hdd_controller.registry.build_controller`.
+The models themselves are registry parts (:mod:`hdd_plant.parts`, entry points
+``hdd_servo.plants``; :mod:`hdd_common.registry`), so a plant of another package is built the
+same way. The plant node maps its ROS parameters onto :func:`build_plant` and nothing more, as
+the controller node does with :func:`hdd_controller.registry.build_controller`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
+from hdd_common import registry
 from hdd_common.protocols import Plant
-from hdd_common.scenario import StepScenario
-from hdd_plant.model import PlantParams, VcmPlant
-from hdd_plant.spinstand import SpinStandParams, SpinStandPlant, SpinStandScenario
+from hdd_common.registry import PartsView, PlantPart
+
+__all__ = ['PLANT_MODELS', 'PlantPart', 'build_plant', 'plant_model']
+
+PLANT_MODELS: Mapping[str, PlantPart] = PartsView('plant')
+"""Every registered plant model, by name (:data:`hdd_common.registry.DEFAULTS` names the
+default)."""
 
 
-@dataclass(frozen=True)
-class PlantModel:
-    """One plant model.
-
-    Parameters
-    ----------
-    name : str
-        The ``plant_model`` parameter value.
-    label : str
-        For log lines.
-    scenario_type, params_type : type
-        Its scenario and plant parameter dataclasses (their fields are the node's parameters).
-    make : callable
-        ``make(scenario, substeps) -> Plant``.
-    """
-
-    name: str
-    label: str
-    scenario_type: type
-    params_type: type
-    make: Callable[[Any, int], Plant]
-
-
-def _peng(sc: StepScenario, substeps: int) -> VcmPlant:
-    return VcmPlant(PlantParams(ts_s=sc.ts_s, substeps=substeps, disturbance=sc.disturbance))
-
-
-def _spinstand(sc: SpinStandScenario, substeps: int) -> SpinStandPlant:
-    return SpinStandPlant(sc.plant_params(substeps=substeps))
-
-
-PLANT_MODELS: dict[str, PlantModel] = {
-    'peng': PlantModel('peng', 'Peng VCM', StepScenario, PlantParams, _peng),
-    'spinstand': PlantModel('spinstand', 'spin stand', SpinStandScenario, SpinStandParams,
-                            _spinstand),
-}
-"""Every plant model; the first is the default."""
-
-
-def plant_model(name: str) -> PlantModel:
-    """The model called ``name``; ValueError naming the known ones otherwise."""
+def plant_model(name: str) -> PlantPart:
+    """The model called ``name``; ValueError naming the parameter and the known ones
+    otherwise."""
     try:
-        return PLANT_MODELS[name]
-    except KeyError:
-        raise ValueError(f'plant_model={name!r}: must be one of '
-                         f"{', '.join(PLANT_MODELS)}") from None
+        return registry.plant(name)
+    except registry.RegistryError as exc:
+        raise registry.RegistryError(f'plant_model={name!r}: {exc}') from None
 
 
 def build_plant(name: str, values: Mapping[str, Any], *, nn: str = 'off'
@@ -73,7 +38,7 @@ def build_plant(name: str, values: Mapping[str, Any], *, nn: str = 'off'
     Parameters
     ----------
     name : str
-        A key of :data:`PLANT_MODELS`.
+        A registered plant model (:data:`PLANT_MODELS`).
     values : mapping
         Parameter values by field name: the scenario's fields (missing ones take their
         defaults) and ``substeps``.
@@ -88,10 +53,6 @@ def build_plant(name: str, values: Mapping[str, Any], *, nn: str = 'off'
     Raises
     ------
     ValueError
-        From the dataclasses' validation, naming the bad value.
+        From the dataclasses' validation, naming the bad value, or an unknown model.
     """
-    model = plant_model(name)
-    fields = {f.name for f in dataclasses.fields(model.scenario_type)} - {'nn'}
-    scenario = model.scenario_type(**{k: values[k] for k in fields if k in values}, nn=nn)
-    substeps = values.get('substeps', model.params_type().substeps)
-    return scenario, model.make(scenario, substeps)
+    return plant_model(name).build(values, nn=nn)

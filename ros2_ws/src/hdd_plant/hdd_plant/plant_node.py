@@ -18,12 +18,10 @@ pivot state, a summary and, with ``record_weights``, the NN weights from ``/hdd/
 ``.csv`` with the columns of ``simulate.py --trace``). Without ``record_weights`` the trace's
 f_hat(k) is -u_NL(k), its definition in (5).
 
-Two plant models (parameter ``plant_model``): ``'peng'`` (default), the VCM model
-:class:`~hdd_plant.model.VcmPlant` of Section 5 with a step demand
-(:class:`~hdd_common.scenario.StepScenario`); ``'spinstand'``, the Section 6 spin stand
-:class:`~hdd_plant.spinstand.SpinStandPlant` with the disk disturbances and a sine, step or zero
-demand (:class:`~hdd_plant.spinstand.SpinStandScenario`). The parameters map one to one onto
-those dataclasses, which validate them; the loop is the same for both.
+The plant model is any registered one (parameter ``plant_model``, entry points
+``hdd_servo.plants``; :mod:`hdd_plant.parts` has this package's: the Section 5 VCM and the
+Section 6 spin stand). Its parameters map one to one onto its scenario and plant dataclasses,
+which validate them; the loop is the same for every model.
 
 Run it::
 
@@ -39,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_common import topics, wire
+from hdd_common import registry, topics, wire
 from hdd_common.describe import new_run_id, plant_description, scenario_line
 from hdd_common.exits import EXIT_OK
 from hdd_common.ros import (
@@ -51,33 +49,32 @@ from hdd_common.ros import (
     core_error,
     create_publisher,
     declare_parameters,
+    declare_part,
     require_positive_finite,
     run_node,
     stamp_of,
     step_of,
 )
-from hdd_common.scenario import DISTURBANCES, StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_common.trace import TraceWriter
-from hdd_plant.factory import PLANT_MODELS, build_plant
-from hdd_plant.model import PlantParams
-from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandParams, SpinStandScenario
 
 NODE_NAME = 'plant'
 
 
-MODEL_PARAM = ParamSpec(
-    'plant_model', next(iter(PLANT_MODELS)),
-    "plant model: 'peng' (the VCM model of Section 5, step demand) or 'spinstand' (the "
-    'Section 6 spin stand with the disk disturbances; sine, step or zero demand); the defaults '
-    'of ts_s, substeps, amplitude_um, step_time_s and duration_s are the chosen model\'s')
+def model_param() -> ParamSpec:
+    """The ``plant_model`` parameter: every registered plant model."""
+    return registry.kind_parameter(
+        'plant_model', 'plant', '; the defaults of the other parameters are the chosen '
+        "model's")
+
 
 RUN_PARAMS = (
     ParamSpec('use_nn', False, 'the NN add-on is part of the run: wait for /hdd/u_nn too'),
     ParamSpec('timeout_s', 10.0, 'wall seconds to wait for each input of a sample before '
-                                 'exiting 1 (a dead peer never lets the loop run on)'),
+                                 'exiting 1 (a dead peer never lets the loop run on)',
+              unit='s'),
     ParamSpec('startup_timeout_s', 60.0, 'wall seconds to wait for every peer to answer the '
-                                         'start handshake'),
+                                         'start handshake', unit='s'),
     ParamSpec('wait_for_recorder', False,
               'a recorder is a required peer: it must answer the handshake on '
               '/hdd/recorder_ack (and match /clock and /hdd/plant_truth), and step k waits for '
@@ -91,64 +88,20 @@ RUN_PARAMS = (
 
 
 def model_params(model: str) -> tuple[ParamSpec, ...]:
-    """The parameters of one plant model, with that model's defaults (besides plant_model).
+    """The parameters of one plant model, with that model's defaults (besides plant_model):
+    the model's own (its scenario's fields and ``substeps``) and the run's.
 
     Parameters
     ----------
     model : str
-        One of :data:`PLANT_MODELS`.
-
-    Returns
-    -------
-    tuple of ParamSpec
-        ``'peng'``: the fields of :class:`StepScenario` and :class:`PlantParams`;
-        ``'spinstand'``: those of :class:`SpinStandScenario` and :class:`SpinStandParams`
-        (demand kind, frequency, pivot scaling, disk disturbance switches, seed too).
+        A registered plant model.
     """
-    spin = model == 'spinstand'
-    sc = SpinStandScenario() if spin else StepScenario()
-    pp = SpinStandParams() if spin else PlantParams()
-    common = (
-        ParamSpec('ts_s', sc.ts_s, 'sample period T_s, s; sample k is stamped t_k = k ts_s'),
-        ParamSpec('substeps', pp.substeps,
-                  'integration sub-steps of the plant per sample (>= 1; spinstand: >= 2, one '
-                  'at least before and after the input delay)'),
-        ParamSpec('disturbance', sc.disturbance,
-                  f"plant disturbance f_V: {', '.join(DISTURBANCES)} ('none' is the paper's "
-                  'nominal f_V = 0; spinstand: its bias and friction)'),
-        ParamSpec('amplitude_um', sc.amplitude_um,
-                  'sine amplitude or step height of the demand d, um' if spin
-                  else 'step height of the demand d, um'),
-        ParamSpec('step_time_s', sc.step_time_s,
-                  'time of the demand step, s (on the sample grid)'),
-        ParamSpec('duration_s', sc.duration_s, 'simulated duration, s (round(duration_s / '
-                                               'ts_s) samples)'),
-    )
-    if not spin:
-        return (*common, *RUN_PARAMS)
-    return (
-        *common,
-        ParamSpec('demand', sc.demand,
-                  f"demand d(k): {', '.join(DEMAND_KINDS)} ('sine': amplitude_um "
-                  "sin(2 pi frequency_hz t_k); 'step': amplitude_um from step_time_s)"),
-        ParamSpec('frequency_hz', sc.frequency_hz, 'sine frequency of the demand, Hz '
-                                                   '(below Nyquist)'),
-        ParamSpec('pivot_scaling', sc.pivot_scaling,
-                  f"how Peng's bias and friction carry over to the spin-stand actuator: "
-                  f"{' or '.join(PIVOT_SCALINGS)} (docs/spinstand.md)"),
-        ParamSpec('rro', sc.rro, 'repeatable run-out of the disk in the measured position'),
-        ParamSpec('windage', sc.windage, 'windage torque noise on the pivot'),
-        ParamSpec('noise', sc.noise, 'position measurement noise'),
-        ParamSpec('seed', sc.seed, 'seed of the disturbance realisation (>= 0)'),
-        *RUN_PARAMS,
-    )
+    return (*registry.plant(model).params, *RUN_PARAMS)
 
 
-_PENG_PARAMS = model_params('peng')
-PARAMS = (MODEL_PARAM, *_PENG_PARAMS,
-          *(s for s in model_params('spinstand') if s.name not in {p.name for p in _PENG_PARAMS}))
-"""Every parameter of the node: ``plant_model`` and the parameters of either model (defaults:
-the 'peng' model's). A node declares ``plant_model`` and ``model_params(plant_model)``."""
+PARAMS = registry.union_params('plant', model_param(), *RUN_PARAMS)
+"""Every parameter the node can declare: ``plant_model``, the run's and every registered
+model's own (a node declares ``plant_model`` and ``model_params(plant_model)``)."""
 
 
 class PlantNode(LockstepNode):
@@ -162,14 +115,15 @@ class PlantNode(LockstepNode):
     def configure(self) -> None:
         """Declare and validate the parameters, build the plant, create the topics."""
         # Two passes: the model supplies the defaults (and the set) of the other parameters.
-        model = declare_parameters(self, (MODEL_PARAM,), check_unknown=False)['plant_model']
-        if model not in PLANT_MODELS:
-            raise ParameterError(f'parameter plant_model={model!r}: must be one of '
-                                 f"{', '.join(PLANT_MODELS)}")
-        v = declare_parameters(self, (MODEL_PARAM, *model_params(model)))
+        spec = model_param()
+        self.part = declare_part(self, spec, 'plant')
+        model = self.part.name
+        v = declare_parameters(self, (spec, *model_params(model)))
         nn = 'on' if v['use_nn'] else 'off'
         try:
-            self.scenario, self.plant = build_plant(model, v, nn=nn)
+            self.scenario, self.plant = self.part.build(v, nn=nn)
+        except registry.RegistryError:
+            raise
         except ValueError as exc:
             raise core_error(exc, v) from None
         require_positive_finite(v, 'timeout_s', 'startup_timeout_s')
@@ -274,7 +228,7 @@ class PlantNode(LockstepNode):
     def _describe(self) -> str:
         """One line on the run: model, samples, demand, disturbances."""
         sc = self.scenario
-        return f'{PLANT_MODELS[self.model].label}, {sc.n_steps} samples, {scenario_line(sc)}'
+        return f'{self.part.label or self.model}, {sc.n_steps} samples, {scenario_line(sc)}'
 
     def _unmatched(self) -> list[str]:
         """With a recorder: the recorded-only outputs that have no matched subscription yet.

@@ -6,12 +6,12 @@ reads each bag (:func:`hdd_bag.bag.read_bag`) and labels it from what its nodes 
 (plant model, scenario, controller kind, NN configuration name, number of nodes l and Gamma,
 or off). What it computes depends on the run:
 
-* a Section 5 run (``plant_model 'peng'``): the step metrics of
-  :func:`hdd_studies.section5.loop.trace_metrics` (what ``run_graph.py`` and ``simulate.py``
-  print);
-* a spin-stand run (``'spinstand'``): the position error e = y - d and, for a sine demand, the
-  first-harmonic error rejection over the whole periods of the second half of the run
-  (:mod:`hdd_studies.spinstand.measure`), for a step demand the step metrics;
+* a run of a plant model whose analysis is ``'step'`` (:class:`hdd_common.registry.PlantPart`;
+  the Section 5 VCM's): the step metrics of :func:`hdd_studies.section5.loop.trace_metrics`
+  (what ``run_graph.py`` and ``simulate.py`` print);
+* a run of a ``'spinstand'`` model (the Section 6 stand's): the position error e = y - d and,
+  for a sine demand, the first-harmonic error rejection over the whole periods of the second
+  half of the run (:mod:`hdd_studies.spinstand.measure`), for a step demand the step metrics;
 * an open-loop NN replay (``'replay'``, ``replay.py --drive nn``): what that run is, max
   |u_NL - recorded u_NL| and max |f_hat - recorded f_hat| against its source bag, the samples
   and the NN configuration driven -- never step metrics, since its y is the source run's.
@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bag import bag as hbag
+from hdd_common import registry
 from hdd_common import topics as tp
 from hdd_common.describe import scenario_line
 from hdd_common.scenario import StepScenario
@@ -75,12 +76,9 @@ def check_analysable(rec: hbag.RecordedRun) -> None:
 
 
 def nn_label(nn_config: dict | None) -> str:
-    """``nn NAME (l=L, Gamma [...])`` of a recorded configuration, ``nn off`` without one."""
-    if nn_config is None:
-        return 'nn off'
-    gamma = ', '.join(f'{g:g}' for g in nn_config.get('gamma', ()))
-    return (f"nn {nn_config.get('name') or 'custom'} (l={len(nn_config.get('gamma', ()))}, "
-            f'Gamma [{gamma}], law {nn_config.get("law")})')
+    """``nn NAME (summary)`` of a recorded add-on configuration (for the RBF ``l=L, Gamma
+    [...], law LAW``), ``nn off`` without one."""
+    return 'nn off' if nn_config is None else 'nn ' + registry.config_label(nn_config)
 
 
 def scenario_label(rec: hbag.RecordedRun) -> str:
@@ -184,7 +182,7 @@ def bag_metrics(rec: hbag.RecordedRun) -> dict:
     if rec.open_loop:
         m = open_loop_metrics(rec)
         m['kind'] = 'open_loop'
-    elif rec.plant_model == 'spinstand':
+    elif registry.plant(rec.plant_model).analysis == 'spinstand':
         m = spinstand_metrics(rec.trace, sc)
         m['kind'] = 'spinstand'
     else:

@@ -10,10 +10,10 @@ import json
 import math
 from pathlib import Path
 
+from hdd_common import registry
 from hdd_common.cli import PLOT_SUFFIXES, check_output_path
 from hdd_common.cli import finite as _finite
 from hdd_common.scenario import DISTURBANCES, StepScenario
-from hdd_nn.rbf import CONFIG_NAMES
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,8 +23,14 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--disturbance', choices=DISTURBANCES, default='full',
                    help="plant disturbance: 'none' (f_V = 0, the paper's nominal), 'bias', "
                         "'friction' or 'full' (default)")
-    p.add_argument('--nn', choices=('off', *CONFIG_NAMES), default='off',
-                   help="adaptive RBF add-on configuration (default 'off')")
+    p.add_argument('--nn', default='off', metavar='NAME',
+                   help="adaptive add-on: 'off', a registered kind (its default "
+                        "configuration) or a named configuration of one, e.g. 'paper-sim' "
+                        '(RBF); scripts/parts.py lists them (default off)')
+    p.add_argument('--controller', default='', metavar='KIND',
+                   help="linear controller: a registered kind with its default parameters "
+                        "(default: the plant model's, 'pid' for Section 5; scripts/parts.py "
+                        'lists them)')
     p.add_argument('--duration', type=_finite('--duration', positive=True), default=0.06,
                    metavar='S', help='simulated duration in s (default 0.06)')
     p.add_argument('--ts', type=_finite('--ts', positive=True), default=1e-4, metavar='S',
@@ -48,11 +54,46 @@ def check_outputs(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     check_output_path(p, '--plot', args.plot, suffixes=tuple(PLOT_SUFFIXES), image=True)
 
 
+def check_addon(p: argparse.ArgumentParser, name: str) -> None:
+    """``--nn NAME`` must name a registered add-on that builds: else one line (an unknown
+    name lists the known ones; a broken plug-in gets the registry's line naming its
+    package)."""
+    known = ('off', *registry.compensator_names())
+    if name not in known and registry.broken('compensator', name) is None:
+        p.error(f'argument --nn: invalid choice: {name!r} (choose from '
+                f"{', '.join(map(repr, known))})")
+    try:
+        cfg = registry.resolve_config(name)
+        if cfg is not None:
+            registry.build_compensator(cfg)
+    except registry.RegistryError as exc:
+        p.error(f'--nn {name}: {exc}')
+
+
+def check_controller(p: argparse.ArgumentParser, kind: str) -> None:
+    """``--controller KIND`` must name a registered controller kind ('' : the plant's)."""
+    if kind and kind not in registry.controllers():
+        line = registry.broken('controller', kind)
+        p.error(f'--controller {kind}: {line}' if line else
+                f'argument --controller: invalid choice: {kind!r} (choose from '
+                f"{', '.join(map(repr, registry.controllers()))})")
+
+
+def controller_from_args(args: argparse.Namespace, ts_s: float):
+    """The ``--controller`` object with its default parameters at ``ts_s`` (None: the plant
+    model's default kind)."""
+    if not args.controller:
+        return None
+    return registry.controller(args.controller).build({'ts_s': ts_s})
+
+
 def scenario_from_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> StepScenario:
     """Build the scenario, turning a validation error into a one-line usage error."""
     if args.substeps is not None and args.substeps < 1:
         p.error(f'--substeps must be at least 1, got {args.substeps}')
     check_outputs(p, args)
+    check_addon(p, args.nn)
+    check_controller(p, args.controller)
     try:
         return StepScenario(amplitude_um=args.amplitude, disturbance=args.disturbance,
                             nn=args.nn, duration_s=args.duration, ts_s=args.ts,

@@ -11,9 +11,11 @@ core objects in the very same order (see ``docs/design.md``):
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
+from hdd_common import registry
 from hdd_common.metrics import step_metrics
 from hdd_common.protocols import Compensator, Controller
 from hdd_common.scenario import StepScenario
@@ -24,13 +26,10 @@ from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace for
     read_trace_csv,
     write_trace_csv,
 )
-from hdd_controller.registry import build_controller
-from hdd_nn.rbf import RbfCompensator, RbfConfig, resolve_config
-from hdd_plant.factory import build_plant
 
 
 def simulate(scenario: StepScenario, *, substeps: int | None = None,
-             nn_config: RbfConfig | None = None, controller: Controller | None = None,
+             nn_config: Any = None, controller: Controller | None = None,
              compensator: Compensator | None = None) -> Trace:
     """Run one scenario in this process.
 
@@ -40,10 +39,12 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
         Step height, disturbance switch, NN mode, duration and sample period.
     substeps : int, optional
         Plant integration sub-steps per sample (the plant's default if None).
-    nn_config : RbfConfig, optional
-        Overrides the configuration named by ``scenario.nn``.
+    nn_config : add-on configuration, optional
+        Overrides the configuration named by ``scenario.nn`` (an ``RbfConfig`` or another
+        registered kind's, :mod:`hdd_common.registry`).
     controller : Controller, optional
-        The linear controller (the paper's PID with its default gains if None).
+        The linear controller (the plant model's default kind with its default parameters if
+        None: the paper's PID).
     compensator : Compensator, optional
         The add-on object itself (overrides ``nn_config`` and ``scenario.nn``).
 
@@ -56,14 +57,15 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
     values = dataclasses.asdict(scenario)
     if substeps is not None:
         values['substeps'] = substeps
-    _, plant = build_plant('peng', values, nn=scenario.nn)
+    part = registry.plant_for(scenario)
+    _, plant = part.build(values, nn=scenario.nn)
     ctrl = (controller if controller is not None
-            else build_controller('pid', {'ts_s': scenario.ts_s}))
+            else registry.controller(part.controller).build({'ts_s': scenario.ts_s}))
     if compensator is not None:
         nn = compensator
     else:
-        cfg = nn_config if nn_config is not None else resolve_config(scenario.nn)
-        nn = RbfCompensator(cfg) if cfg is not None else None
+        cfg = nn_config if nn_config is not None else registry.resolve_config(scenario.nn)
+        nn = registry.build_compensator(cfg) if cfg is not None else None
     n = scenario.n_steps
     tr = Trace.empty(n, len(nn.weights_v) if nn is not None else 0)
     # Python lists are faster than numpy item assignment on this hot path.

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from hdd_common import registry
 from hdd_common.protocols import Compensator
 from hdd_common.trace import Trace
 from hdd_controller.batch import BatchPid, BatchSos
@@ -35,14 +36,11 @@ from hdd_controller.linear import (
     SosController,
     section6_controller,
 )
-from hdd_nn.batch import BatchRbf
 from hdd_nn.rbf import (
     PAPER_SIM_TS_S,
     S5_CONFIGS,
     TABLE2_NODE_SETS,
-    RbfCompensator,
     RbfConfig,
-    resolve_config,
 )
 from hdd_plant.batch import BatchSpinStand
 from hdd_plant.flex import GR_SECTIONS
@@ -189,8 +187,8 @@ def stepwise_run(loop: str, scenario: SpinStandScenario,
     if compensator is not None:
         add_on = compensator
     else:
-        cfg = nn if nn is not None else resolve_config(scenario.nn)
-        add_on = RbfCompensator(cfg) if cfg is not None else None
+        cfg = nn if nn is not None else registry.resolve_config(scenario.nn)
+        add_on = registry.build_compensator(cfg) if cfg is not None else None
     n = scenario.n_steps
     disk = None
     if loop == 'section6':
@@ -292,8 +290,8 @@ def batched_runs(loop: str, configs: Sequence[str | RbfConfig | None],
     if nn_batch is not None:
         nn = nn_batch
     else:
-        cfgs = [resolve_config(c) if isinstance(c, str) else c for c in configs]
-        nn = BatchRbf(cfgs) if any(c is not None for c in cfgs) else None
+        cfgs = [registry.resolve_config(c) if isinstance(c, str) else c for c in configs]
+        nn = registry.batch_compensators(cfgs)
     units = ([float(sensor_um_per_unit)] * n_runs
              if isinstance(sensor_um_per_unit, (int, float)) else
              [float(x) for x in sensor_um_per_unit])

@@ -26,13 +26,13 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from hdd_common import registry
 from hdd_common.metrics import step_metrics
 from hdd_nn.rbf import (
     DEFAULT_READING,
     INPUT_UNITS,
     READINGS,
     TABLE2_NODE_SETS,
-    resolve_config,
     table1_config,
 )
 from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
@@ -293,7 +293,7 @@ def _adaptation(t_s: np.ndarray, w_mean: np.ndarray, band: float) -> float:
 def loop_options(loop: str, cfg: StudyConfig, reading: str | None) -> tuple[dict, object]:
     """(:func:`batched_runs` options, name -> RbfConfig resolver) of a loop under a reading."""
     if loop != 'section6':
-        return {'pivot_scaling': cfg.pivot_scaling}, resolve_config
+        return {'pivot_scaling': cfg.pivot_scaling}, registry.resolve_config
     reading = reading if reading is not None else DEFAULT_READING
     unit = INPUT_UNITS[READINGS[reading][1]]
     cache = {}
@@ -301,7 +301,7 @@ def loop_options(loop: str, cfg: StudyConfig, reading: str | None) -> tuple[dict
     def resolve(name):
         if name not in cache:
             cache[name] = table1_config(TABLE2_NODE_SETS[name], name=name, reading=reading) \
-                if name in TABLE2_NODE_SETS else resolve_config(name)
+                if name in TABLE2_NODE_SETS else registry.resolve_config(name)
         return cache[name]
 
     return ({'pivot_scaling': cfg.pivot_scaling, 'sensor_um_per_unit': unit,
@@ -795,7 +795,7 @@ def run_sensitivity(cfg: StudyConfig, progress: Progress | None = None,
     for key, (label, opts, printed) in SENSITIVITY_VARIANTS.items():
         cfgs = []
         for c in SENSITIVITY_CONFIGS:
-            rc = resolve_config(c)
+            rc = registry.resolve_config(c)
             if printed and rc is not None:
                 m = rc.n_nodes
                 rc = dataclasses.replace(rc, widths_y_um=(20.0 / math.sqrt(17.0),) * m,
