@@ -1,0 +1,1 @@
+"""An example add-on package for hdd-servo-ros (``docs/extending.md``)."""
