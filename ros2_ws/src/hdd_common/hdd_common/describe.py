@@ -111,9 +111,11 @@ def controller_description(kind: str, ctrl: Any, params: dict[str, Any]) -> tupl
     return (kind, float(params['ts_s']), *gains, sos, config_to_json(body))
 
 
-NN_ARRAYS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
-"""The per-node array fields of ``NnDescription`` (the RBF's; empty for an add-on without
-them)."""
+def nn_arrays() -> tuple[str, ...]:
+    """The per-node array fields of ``NnDescription``, as its ``.msg`` file declares them (the
+    RBF's; empty for an add-on without them)."""
+    from hdd_common import topics, wire
+    return tuple(n for t, n in wire.codec(topics.NN_DESCRIPTION.type).fields if t == 'float64[]')
 
 
 def nn_description(cfg: Any) -> tuple:
@@ -129,7 +131,7 @@ def nn_description(cfg: Any) -> tuple:
     if type(cfg).kind != LEGACY_COMPENSATOR:
         body['kind'] = type(cfg).kind
     return (cfg.name, _nan_if_none(cfg.ts_s),
-            *(list(map(float, getattr(cfg, f, ()))) for f in NN_ARRAYS),
+            *(list(map(float, getattr(cfg, f, ()))) for f in nn_arrays()),
             float(getattr(cfg, 'sigma', math.nan)), str(getattr(cfg, 'law', '')),
             config_to_json(body))
 

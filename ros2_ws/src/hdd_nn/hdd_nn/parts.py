@@ -21,6 +21,7 @@ from hdd_nn.rbf import (
     CONFIG_NAMES,
     INPUT_UNITS,
     LAWS,
+    PER_NODE_FIELDS,
     WIDTH_READINGS,
     RbfCompensator,
     RbfConfig,
@@ -29,7 +30,7 @@ from hdd_nn.rbf import (
 
 __all__ = ['RBF', 'RBF_ARRAYS']
 
-RBF_ARRAYS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+RBF_ARRAYS = PER_NODE_FIELDS
 """The per-node fields of an :class:`~hdd_nn.rbf.RbfConfig`, one value per node each."""
 
 

@@ -34,6 +34,7 @@ __all__ = [
     'NonFiniteError',
     'PAPER_SIM_GAMMA',
     'PAPER_SIM_TS_S',
+    'PER_NODE_FIELDS',
     'READINGS',
     'RbfCompensator',
     'RbfConfig',
@@ -74,6 +75,10 @@ def _float_tuple(name: str, values) -> tuple[float, ...]:
             raise ValueError(f'{name}[{i}] must be finite, got {v!r}')
         out.append(v)
     return tuple(out)
+
+
+PER_NODE_FIELDS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+"""The per-node fields of an :class:`RbfConfig`, one value per node each."""
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,7 @@ class RbfConfig:
     input_unit: str = 'um'
 
     def __post_init__(self) -> None:
-        per_node = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+        per_node = PER_NODE_FIELDS
         for field in per_node:
             object.__setattr__(self, field, _float_tuple(field, getattr(self, field)))
         lengths = {field: len(getattr(self, field)) for field in per_node}
