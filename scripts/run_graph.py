@@ -23,10 +23,17 @@ import json
 import sys
 from pathlib import Path
 
+from hdd_bag import bag as hbag
 from hdd_bag.bag import BagPathError, check_new_bag_path
 from hdd_bringup import netns
-from hdd_bringup.graph import GraphError, install_sigterm_handler, reserve_domain_id, run_scenario
-from hdd_common import registry
+from hdd_bringup.graph import (
+    GraphError,
+    check_namespace,
+    install_sigterm_handler,
+    reserve_domain_id,
+    run_scenario,
+)
+from hdd_common import pairing, registry
 from hdd_common.cli import OneLineParser
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
 from hdd_studies.analysis import format_spinstand, spinstand_metrics
@@ -146,9 +153,17 @@ def main(argv: list[str] | None = None) -> int:
                    help='ROS_DOMAIN_ID to use, reserved like the default one: refused if '
                         "another of this project's runs on this machine holds it (nodes "
                         'started by hand reserve nothing; the plant still refuses to share a '
-                        'domain with another plant). Default: reserve a free one')
+                        'namespace with another plant); with --namespace it is shared, not '
+                        'reserved. Default: reserve a free one')
     g.add_argument('--log-dir', type=Path, metavar='DIR',
                    help="keep the nodes' output, parameter file and trace here")
+    g.add_argument('--namespace', default='', metavar='NS',
+                   help='run the whole graph, recorder included, under this ROS namespace '
+                        '(e.g. /drive1): graphs under different namespaces share a '
+                        'ROS_DOMAIN_ID without seeing each other')
+    g.add_argument('--run-token', metavar='TOKEN',
+                   help='pair the nodes by this run token (default: a fresh one; docs/'
+                        "topics.md, Pairing); '' pairs them without one, as nodes by hand")
     g.add_argument('--hosts', choices=('local', 'netns'), default='local',
                    help="'local': every process on this host, localhost discovery (default); "
                         "'netns': each node and the recorder in a network namespace of its own "
@@ -156,10 +171,15 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument('--discovery', choices=('subnet', 'static'),
                    help="with --hosts netns: 'subnet' (multicast on the bridge, default) or "
                         "'static' (ROS_STATIC_PEERS, multicast off)")
+    g.add_argument('--cleanup', action='store_true',
+                   help='only remove the network namespaces left by --hosts netns runs whose '
+                        'orchestrator is gone (e.g. killed with SIGKILL), and exit')
     g.add_argument('--bag', type=Path, metavar='PATH',
                    help='record the run into a new rosbag2 MCAP bag directory (refused if it '
                         'exists); the recorder joins the lockstep, so no sample is dropped')
     args = p.parse_args(argv)
+    if args.cleanup:
+        return _cleanup()
     if args.spinstand:
         p.set_defaults(**SPINSTAND_DEFAULTS)
         args = p.parse_args(argv)
@@ -177,6 +197,18 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f'--domain-id must lie in [0, 232], got {args.domain_id}')
     if args.discovery is not None and args.hosts != 'netns':
         p.error('--discovery: only with --hosts netns')
+    if args.namespace:
+        try:
+            check_namespace(args.namespace)
+        except GraphError as exc:
+            p.error(f'--namespace: {exc}')
+    if args.run_token is not None:
+        try:
+            pairing.check_token(args.run_token)
+        except ValueError as exc:
+            p.error(f'--run-token: {exc}')
+    if args.log_dir is not None and args.log_dir.exists() and not args.log_dir.is_dir():
+        p.error(f'--log-dir {str(args.log_dir)!r}: is a file, not a directory')
     if args.bag is not None:
         try:
             check_new_bag_path(args.bag)  # before any process starts
@@ -185,9 +217,12 @@ def main(argv: list[str] | None = None) -> int:
     install_sigterm_handler()
     graph_kw = dict(substeps=args.substeps, timeout_s=args.timeout,
                     startup_timeout_s=args.startup_timeout, domain_id=args.domain_id,
-                    log_dir=args.log_dir, controller=args.controller)
+                    log_dir=args.log_dir, controller=args.controller,
+                    namespace=args.namespace, run_token=args.run_token)
     with contextlib.ExitStack() as stack:
-        if args.domain_id is not None:
+        # Under a namespace a domain is shared by design (each graph its own namespace and
+        # run token); without one an explicit domain is reserved like the default one.
+        if args.domain_id is not None and not args.namespace:
             try:
                 stack.enter_context(reserve_domain_id([args.domain_id]))
             except GraphError:
@@ -212,6 +247,22 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args, scenario, graph_kw)
 
 
+def _cleanup() -> int:
+    """``--cleanup``: the namespaces of netns runs that are gone, removed; one line."""
+    why = netns.unavailable()
+    if why is not None:
+        print(f'run_graph.py: nothing to clean up: {why}')
+        return 0
+    try:
+        gone = netns.sweep_stale()
+    except netns.NetnsError as exc:
+        print(f'run_graph.py: error: --cleanup: {exc}', file=sys.stderr)
+        return 1
+    print(f"run_graph.py: removed {len(gone)} network namespace(s) of runs that are gone"
+          + (f": {', '.join(gone)}" if gone else ''))
+    return 0
+
+
 def _run(args, scenario, graph_kw) -> int:
     try:
         if args.bag is not None:
@@ -234,9 +285,16 @@ def _run(args, scenario, graph_kw) -> int:
         print(f'{scenario.amplitude_um:g} um, disturbance {scenario.disturbance}, '
               f'nn {scenario.nn}: ' + format_metrics(metrics))
     odd = {kind: sum(s[kind].values()) for kind in ('ignored', 'foreign', 'malformed')}
+    rec = ''
+    if args.bag is not None:
+        counts = hbag.recorded_counts(args.bag)
+        rec = (f"; recorder ignored {counts['ignored']}, foreign {counts['foreign']}, "
+               f"malformed {counts['malformed']}")
     print(f"graph: run {s['run_id']}, {s['samples']} samples in {s['loop_wall_s']:.2f} s, "
           f"{s['step_us']:.0f} us/sample, messages ignored {odd['ignored']}, foreign "
-          f"{odd['foreign']}, malformed {odd['malformed']}, ROS_DOMAIN_ID={run.domain_id}"
+          f"{odd['foreign']}, malformed {odd['malformed']}{rec}, ROS_DOMAIN_ID={run.domain_id}"
+          + (f', namespace {args.namespace}' if args.namespace else '')
+          + (f", run_token {s['run_token']}" if s.get('run_token') else '')
           + (f", hosts netns ({graph_kw['placement'].discovery} discovery)"
              if 'placement' in graph_kw else ''))
     if args.bag is not None:

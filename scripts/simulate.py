@@ -27,11 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog='simulate.py', description=__doc__)
     add_scenario_arguments(p)
     args = p.parse_args(argv)
-    scenario = scenario_from_args(p, args)
-    if scenario.n_steps > MAX_INPROCESS_SAMPLES:
-        p.error(f'--duration {args.duration!r} gives {scenario.n_steps:,} samples; an '
-                f'in-process run holds every sample in memory and is limited to '
-                f'{MAX_INPROCESS_SAMPLES:,} (run_graph.py streams its trace)')
+    scenario = scenario_from_args(p, args, max_samples=MAX_INPROCESS_SAMPLES)
     try:
         trace = simulate(scenario, substeps=args.substeps,
                          controller=controller_from_args(args, scenario.ts_s))

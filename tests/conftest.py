@@ -28,6 +28,18 @@ TESTS = Path(__file__).resolve().parent
 PEERS = TESTS / 'lockstep_peers.py'
 
 
+@pytest.fixture(scope='session', autouse=True)
+def no_network_namespace_is_left():
+    """At the end of the run: no network namespace of the netns harness is left behind (as
+    root; elsewhere none can have been made)."""
+    yield
+    from hdd_bringup import netns
+
+    if netns.unavailable() is None:
+        left = [ns for ns in netns.list_namespaces() if netns.PREFIX_RE.match(ns)]
+        assert left == [], f'network namespaces left behind: {left}'
+
+
 @pytest.fixture
 def ros_domain(monkeypatch) -> int:
     """A reserved domain id, exported to this process's environment for in-process rclpy."""

@@ -147,7 +147,7 @@ def test_the_example_runs_in_process_and_through_the_graph_recorded_analysed_rep
 # --------------------------------------------------------------------------------------------
 
 BAD_MODULE = '''
-from hdd_common.registry import CompensatorPart
+from hdd_common.registry import CompensatorPart, ControllerPart
 from hdd_nn.rbf import RbfConfig
 
 NOT_A_PART = 42
@@ -174,6 +174,14 @@ LAZY = CompensatorPart(name='lazy', description='no update method', factory=Lazy
                        config_type=_cfg())
 CLASH = CompensatorPart(name='rbf', description='a second rbf', factory=Lazy,
                         config_type=RbfConfig)
+
+
+def _fails(values):
+    raise RuntimeError('the gains file is missing')
+
+
+FAILING = ControllerPart(name='failing', description='a controller whose factory fails',
+                         factory=_fails)
 '''
 
 
@@ -195,7 +203,9 @@ def bad_plugins(tmp_path) -> Path:
     _fake_dist(root, 'odd_addon', '[hdd_servo.compensators]\n'
                                   'odd = bad_addon:NOT_A_PART\n'
                                   'lazy = bad_addon:LAZY\n'
-                                  'rbf = bad_addon:CLASH\n')
+                                  'rbf = bad_addon:CLASH\n'
+                                  '[hdd_servo.controllers]\n'
+                                  'failing = bad_addon:FAILING\n')
     return root
 
 
@@ -238,3 +248,16 @@ def test_a_bad_plugin_in_a_node_is_one_line_and_exit_2(bad_plugins, clean_env):
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.startswith('nn:')]
     assert len(lines) == 1 and 'Traceback' not in r.stderr, r.stderr
     assert "compensator 'lazy' (package odd_addon): its factory returned a Lazy" in lines[0]
+
+
+def test_run_graph_fails_in_one_line_when_a_node_fails(bad_plugins, clean_env, tmp_path):
+    """A controller plug-in whose factory fails in its node: the node exits 2 with one line,
+    run_graph.py stops the graph and exits 1 naming it; no output is written."""
+    r = _run(_script('run_graph.py', '--nn', 'off', '--controller', 'failing', '--duration',
+                     '0.01', '--json', str(tmp_path / 'g.json')),
+             _with_path(clean_env, bad_plugins), timeout=300)
+    assert r.returncode == 1, r.stderr
+    assert 'controller: exit code 2' in r.stderr
+    assert ("controller: error: controller 'failing' (package odd_addon): its factory failed: "
+            'RuntimeError: the gains file is missing') in r.stderr
+    assert 'Traceback' not in r.stderr and not (tmp_path / 'g.json').exists()

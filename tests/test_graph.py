@@ -266,7 +266,11 @@ def test_a_second_graph_joining_mid_run_leaves_the_first_intact(graph, tmp_path)
     assert 'plant: error: collision: another plant runs first-run' in second.stderr
 
 
-def test_two_graphs_started_together_refuse_to_run(graph, tmp_path):
+def test_two_graphs_started_together_never_run_wrong(graph, tmp_path):
+    """Two orchestrated graphs (run ids, no namespaces) started together in one namespace:
+    each plant either refuses naming the other run, or, if both got through their handshakes
+    before seeing each other, runs on its own pinned peers: never a wrong run (pairing rules:
+    tests/test_pairing.py)."""
     sc = StepScenario(nn='off', duration_s=0.2)
     params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', run_id='run-a',
                                  startup_timeout_s=STARTUP_S)
@@ -277,9 +281,6 @@ def test_two_graphs_started_together_refuse_to_run(graph, tmp_path):
         graph.start(f'{name}_b', node_command(*NODES[name], params_files=[pb]))
     res = graph.wait(timeout_s=120, until=['plant_a', 'plant_b'])
     a, b = res.processes['plant_a'], res.processes['plant_b']
-    # Each plant sees the other's description: at least one refuses to start, naming the
-    # other run; one that got through its handshake first runs on untouched.
-    assert 1 in (a.returncode, b.returncode), res.describe()
     for p, other, trace in ((a, 'second-run', 't.npz'), (b, 'run-a', 't2.npz')):
         if p.returncode == 1:
             assert f'plant: error: collision: another plant runs {other}' in p.stderr
@@ -358,13 +359,15 @@ def test_run_graph_writes_the_same_outputs_as_simulate(clean_env, tmp_path):
     assert s.stdout.strip() in g.stdout
 
 
-def test_run_graph_fails_when_a_node_fails(clean_env, tmp_path):
-    # table2-node5 is tuned for Ts = 1/33000 s: the NN node refuses the default 1e-4 s.
+def test_run_graph_refuses_an_nn_tuned_for_another_sample_period(clean_env, tmp_path):
+    # table2-node5 is tuned for Ts = 1/33000 s: refused before any node starts, as
+    # simulate.py refuses it (a bad value: exit 2); a node that fails is test_extending's.
     r = subprocess.run(script_command('run_graph.py', '--nn', 'table2-node5', '--duration',
                                       '0.01', '--json', str(tmp_path / 'g.json')),
                        env=clean_env, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 1
-    assert 'nn: exit code 2' in r.stderr and 'invalid parameter ts_s' in r.stderr
+    assert r.returncode == 2
+    assert r.stderr.strip() == ('run_graph.py: error: --nn table2-node5 is tuned for --ts '
+                                '3.0303030303030302e-05, not 0.0001')
     assert not (tmp_path / 'g.json').exists()
 
 

@@ -342,3 +342,42 @@ def test_rtps_ports_follow_the_formula():
     for bad in ((233, 0), (-1, 0), (0, 120)):
         with pytest.raises(ValueError, match='must lie in'):
             netns.rtps_ports(*bad)
+
+
+def test_run_graph_killed_leaves_namespaces_that_cleanup_removes(netns_ok, clean_env,
+                                                                 tmp_path):
+    """SIGKILL of run_graph.py --hosts netns: its nodes die with it, its namespaces stay
+    until ``run_graph.py --cleanup`` (or the next netns run) removes them."""
+    log = tmp_path / 'log'
+    proc = subprocess.Popen(script_command('run_graph.py', '--hosts', 'netns', '--nn', 'off',
+                                           '--duration', '1000', '--log-dir', str(log)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=clean_env, start_new_session=True)
+    prefix = f'hddns{proc.pid}x'
+    try:
+        end = time.monotonic() + 120
+        while 'step 0' not in ((log / 'plant.err').read_text(errors='replace')
+                               if (log / 'plant.err').exists() else ''):
+            assert proc.poll() is None
+            assert time.monotonic() < end, 'no step 0 within 120 s'
+            time.sleep(0.05)
+        ours = [ns for ns in netns.list_namespaces() if ns.startswith(prefix)]
+        pids = [pid for ns in ours for pid in netns.pids_in(ns)]
+        assert len(ours) == 5 and pids
+        proc.kill()
+        proc.wait(timeout=60)
+        end = time.monotonic() + 60  # the nodes die with their parent
+        while any(Path(f'/proc/{pid}').exists() and 'Z' not in Path(
+                f'/proc/{pid}/stat').read_text().split()[2] for pid in pids):
+            assert time.monotonic() < end, 'a node outlived its killed orchestrator'
+            time.sleep(0.05)
+        assert [ns for ns in netns.list_namespaces() if ns.startswith(prefix)] == ours
+        r = subprocess.run(script_command('run_graph.py', '--cleanup'), env=clean_env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert f'removed {len(ours)} network namespace(s)' in r.stdout, r.stdout
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        netns.remove(prefix)
+    assert [ns for ns in netns.list_namespaces() if ns.startswith(prefix)] == []

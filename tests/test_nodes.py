@@ -66,6 +66,10 @@ BAD = [
     ('nn', {'ts_s': 1 / 33000}, 'ts_s=3.0303030303030302e-05'),
     ('nn', {'law': 'backwards'}, "law='backwards'"),
     ('nn', {'config': 'custom'}, 'equal lengths >= 1'),
+    ('nn', {'gamma': [1.0]}, 'parameter gamma=(1.0,): per-node fields must have equal '
+                             'lengths >= 1, got gamma=1, centers_y_um=3'),
+    ('nn', {'run_token': 'a b'}, "parameter run_token='a b'"),
+    ('plant', {'run_token': 'x' * 65}, 'parameter run_token='),
 ]
 
 CUSTOM_NN = {'config': 'custom', 'centers_y_um': [0.0, 0.1], 'centers_dy_um': [0.0, 0.0],

@@ -24,6 +24,8 @@ is taken from what the run's nodes announced (``hdd_interfaces/msg/*Description`
     :data:`BAG_FORMAT`.
 ``hdd_servo.run_id``
     The run id the plant announced.
+``hdd_servo.run_token``
+    The run token it announced (``''``: a run paired without one, ``hdd_common.pairing``).
 ``hdd_servo.scenario``
     The scenario dataclass's fields (``StepScenario`` or ``SpinStandScenario``) with
     ``plant_model`` and ``nn`` = the NN's configuration name (``'off'`` without the NN).
@@ -73,16 +75,19 @@ from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns
 BAG_FORMAT = 'hdd_servo/2'
 KEY_FORMAT = 'hdd_servo.format'
 KEY_RUN_ID = 'hdd_servo.run_id'
+KEY_RUN_TOKEN = 'hdd_servo.run_token'
 KEY_SCENARIO = 'hdd_servo.scenario'
 KEY_PLANT = 'hdd_servo.plant'
 KEY_CONTROLLER = 'hdd_servo.controller'
 KEY_NN_CONFIG = 'hdd_servo.nn_config'
 KEY_RUN = 'hdd_servo.run'
 
-RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'error', 'recovered')
+RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'collision', 'error',
+                'recovered')
 """``complete``: the run end arrived and every sample is in the bag; ``interrupted``: SIGINT or
 SIGTERM; ``timeout``: nothing arrived for the recorder's timeout; ``plant_lost``: the plant's
-publisher vanished; ``error``: the recording (or a replay drive) failed; the bag is still
+publisher vanished; ``collision``: the plant stopped the run because a second peer answered it
+(``hdd_common.pairing``); ``error``: the recording (or a replay drive) failed; the bag is still
 finalised, and the analysis refuses it; ``recovered``: rebuilt by :func:`recover_bag` from an
 unfinished bag (``samples``: those whose every message survived)."""
 
@@ -760,6 +765,7 @@ class RunBagWriter:
         custom = {
             KEY_FORMAT: BAG_FORMAT,
             KEY_RUN_ID: json.dumps(d.run_id if d else None),
+            KEY_RUN_TOKEN: json.dumps(d.run_token if d else ''),
             KEY_SCENARIO: config_to_json(bag_scenario(d) if d else None),
             KEY_PLANT: config_to_json({'model': d.plant_model, 'params': d.plant_params}
                                       if d else None),
@@ -886,7 +892,9 @@ class RunBagWriter:
             The message as CDR, encapsulation header included (what raw subscriptions
             deliver).
         frame : tuple, optional
-            ``data`` decoded by :mod:`hdd_common.wire` (decoded here if not given).
+            ``data`` decoded by :mod:`hdd_common.wire` (decoded here if not given). A
+            description's ``frame_id`` is its run token; a run end's the reason of an early
+            end; any other non-empty one is a hello (not written) or refused.
 
         Returns
         -------
@@ -914,7 +922,9 @@ class RunBagWriter:
         if fid:
             if wire.hello_run_id(fid) is not None:
                 return []
-            raise ValueError(f'{topic_name}: unknown frame_id {fid!r}')
+            # A description's frame_id is its run token, a run end's the reason it came early.
+            if TOPICS_BY_NAME[topic_name] not in tp.LATCHED_TOPICS:
+                raise ValueError(f'{topic_name}: unknown frame_id {fid!r}')
         t_ns = frame_time_ns(frame)
         k = self.sample_of(topic_name, frame)
         if k is not None:
@@ -1113,6 +1123,11 @@ class RecordedRun:
     def run_id(self) -> str | None:
         """The run id the plant (or the replay driver) announced."""
         return self._custom(KEY_RUN_ID)
+
+    @property
+    def run_token(self) -> str:
+        """The run token the plant announced ('': a run paired without one)."""
+        return self._custom(KEY_RUN_TOKEN) or ''
 
     @property
     def scenario_dict(self) -> dict | None:
@@ -1543,6 +1558,19 @@ def bag_metadata(path: str | Path) -> dict:
     if custom is not None and not isinstance(custom, dict):
         raise BagReadError(f'{str(meta)!r}: custom_data is not a mapping')
     return info
+
+
+def recorded_counts(path: str | Path) -> dict[str, int]:
+    """The recorder's totals of ignored, foreign and malformed messages of a finished bag
+    (``hdd_servo.run`` ``counts``, summed over the topics)."""
+    custom = bag_metadata(path).get('custom_data') or {}
+    try:
+        run = json.loads(custom.get(KEY_RUN, '{}'))
+    except (TypeError, ValueError):
+        run = {}
+    counts = run.get('counts', {}) if isinstance(run, dict) else {}
+    return {kind: sum(v for v in (counts.get(kind) or {}).values()
+                      if isinstance(v, int)) for kind in COUNT_KINDS}
 
 
 def check_mcap_file(f: Path, bag: Path | None = None) -> Path:

@@ -77,9 +77,14 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from hdd_bag import bag as hbag
-from hdd_common import registry, wire
+from hdd_common import pairing, registry, wire
 from hdd_common import topics as tp
-from hdd_common.describe import RunDescription, config_to_json, run_description
+from hdd_common.describe import (
+    RunDescription,
+    config_to_json,
+    description_token,
+    run_description,
+)
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.params_yaml import ros_overrides
 from hdd_common.ros import (
@@ -87,6 +92,7 @@ from hdd_common.ros import (
     ParameterError,
     ParamSpec,
     check_params_files,
+    check_token_param,
     create_publisher,
     create_subscription,
     declare_parameters,
@@ -172,7 +178,8 @@ def recorder_parameters(bag_path: str | Path, scenario: Any = None, nn_config: A
 def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any = None, *,
                      run_id: str | None = None, timeout_s: float | None = None,
                      startup_timeout_s: float | None = None,
-                     python: str | None = None, **storage: Any) -> list[str]:
+                     python: str | None = None, run_token: str | None = None,
+                     namespace: str = '', **storage: Any) -> list[str]:
     """argv of a recorder process (``python -m hdd_bag.recorder_node ...``).
 
     Check the path first with :func:`hdd_bag.bag.check_new_bag_path` to fail before any
@@ -184,14 +191,23 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
         See :func:`recorder_parameters`.
     python : str, optional
         Interpreter (default ``sys.executable``).
+    run_token : str, optional
+        Record only the run paired by this token (default: the node's,
+        :data:`hdd_common.pairing.TOKEN_ENV`).
+    namespace : str
+        The graph's namespace (``-r __ns:=NS``; '' : the root).
     **storage
         ``chunk_duration_s``, ``chunk_size_bytes``, ``compression``, ``max_bag_size_bytes``,
         ``max_bag_duration_s`` (see :func:`recorder_parameters`).
     """
-    return [python or sys.executable, '-m', 'hdd_bag.recorder_node', '--ros-args',
-            *recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
-                                 timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
-                                 **storage)]
+    args = recorder_parameters(bag_path, scenario, nn_config, run_id=run_id,
+                               timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
+                               **storage)
+    if run_token is not None:
+        args += ros_overrides({'run_token': run_token})
+    if namespace:
+        args += ['-r', f'__ns:={namespace}']
+    return [python or sys.executable, '-m', 'hdd_bag.recorder_node', '--ros-args', *args]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,6 +220,7 @@ class Expectations:
     nn: str = ''
     nn_config: dict | None = None
     nn_config_text: str = ''
+    run_token: str = ''
 
     def check_plant(self, f: Any) -> None:
         """Compare a plant description frame with the expectations.
@@ -274,6 +291,9 @@ class RecorderNode(Node):
         ParamSpec('run_id', '',
                   'join only the run with this id; empty: the first run whose start '
                   'handshake the recorder sees'),
+        ParamSpec('run_token', pairing.default_token(),
+                  'record only a run paired by this token (default: the environment variable '
+                  f'{pairing.TOKEN_ENV}); empty: only a run without one'),
         ParamSpec('plant_model', '',
                   'expected plant model, a registered one (empty: any)'),
         ParamSpec('amplitude_um', math.nan,
@@ -391,7 +411,8 @@ class RecorderNode(Node):
                     f'{cls.__name__} fields only ({unknown[0] if unknown else ""!r} is not one)')
             require(nn != 'off', 'nn_config_json', text, "empty when nn is 'off'")
         exp = Expectations(run_id=g['run_id'], plant_model=g['plant_model'], scenario=scenario,
-                           nn=nn, nn_config=nn_config, nn_config_text=text)
+                           nn=nn, nn_config=nn_config, nn_config_text=text,
+                           run_token=check_token_param(g['run_token']))
         return path, exp, (g['timeout_s'], g['startup_timeout_s'])
 
     # -- graph ------------------------------------------------------------------------------
@@ -418,7 +439,7 @@ class RecorderNode(Node):
         can recreate the publishers.
         """
         try:
-            infos = self.get_publishers_info_by_topic(topic)
+            infos = self.get_publishers_info_by_topic(self.resolved(topic))
         except Exception:  # noqa: BLE001 - graph query is best effort
             infos = []
         graph = hbag.qos_from_rclpy(qos_for(hbag.TOPICS_BY_NAME[topic]))
@@ -435,10 +456,14 @@ class RecorderNode(Node):
     def has_publisher(self, topic: str, part: bytes) -> bool:
         """Whether a publisher of ``topic`` of participant ``part`` is in the graph."""
         try:
-            infos = self.get_publishers_info_by_topic(topic)
+            infos = self.get_publishers_info_by_topic(self.resolved(topic))
         except Exception:  # noqa: BLE001 - graph query is best effort
-            return self.count_publishers(topic) > 0
+            return self.count_publishers(self.resolved(topic)) > 0
         return any(_info_participant(i) == part for i in infos)
+
+    def resolved(self, topic: str) -> str:
+        """The name a graph topic (by its root name) has in this node's namespace."""
+        return self.resolve_topic_name(topic.lstrip('/'))
 
 
 def _info_participant(info) -> bytes:
@@ -492,6 +517,7 @@ class _Loop:
         self.done = False
         self.other_plants: set[str] = set()
         self.last_progress = time.monotonic()
+        self.plant_stopped = ''  # the reason of a run end that stopped the run early
 
     # -- counting ----------------------------------------------------------------------------
     def _count(self, kind: str, name: str) -> None:
@@ -572,7 +598,8 @@ class _Loop:
                               [hbag.qos_from_rclpy(qos_for(tp.RECORDER_ACK))])
 
     def _answer_hello(self) -> None:
-        self.node.ack_pub.publish(wire.RECORDER_ACK.hello(self.run_id, self.pending_hello))
+        self.node.ack_pub.publish(wire.RECORDER_ACK.hello(self.run_id, self.pending_hello,
+                                                          token=self.expect.run_token))
         if not self.hello_answered:
             self.log.info(f'run {self.run_id}: announced and matched; answered the hello')
         self.hello_answered = True
@@ -598,6 +625,12 @@ class _Loop:
                 self._count('foreign', name)
             return False
         fid = getattr(f, 'frame_id', '')
+        if name == tp.RUN_END.name and fid and f.run_id == self.run_id \
+                and self._is_run_writer(name, gid):  # the plant stopped the run early
+            self.plant_stopped = fid
+            self.log.error(f'the plant stopped run {self.run_id} after {f.samples} samples: '
+                           f'{fid}')
+            return True
         if fid:
             rid = wire.hello_run_id(fid)
             if rid is None:
@@ -670,12 +703,17 @@ class _Loop:
 
     def _on_hello(self, rid: str, f: Any, gid: bytes) -> bool:
         if self.run_id is None:
-            if self.expect.run_id and rid != self.expect.run_id:
+            token = self.expect.run_token
+            if (self.expect.run_id and rid != self.expect.run_id) or not pairing.token_matches(
+                    token, wire.hello_token(f.frame_id)):
                 self._count('foreign', tp.MEASUREMENT.name)
                 return False
             entry = self.plants.get(participant(gid))
             if entry is None or entry[0].run_id != rid:
                 return False  # its description is still on the way; the plant probes again
+            if not pairing.token_matches(token, description_token(entry[0])):
+                self._count('foreign', tp.MEASUREMENT.name)
+                return False
             if not entry[0].wait_for_recorder:
                 if rid not in self.refused:
                     self.refused.add(rid)
@@ -732,6 +770,9 @@ class _Loop:
                 self._answer_hello()
             if self.done:
                 return 'complete'
+            if self.plant_stopped:
+                self._drain()
+                return 'collision' if self.plant_stopped.startswith('collision') else 'error'
             if n:
                 last_msg = now
             w = self.writer

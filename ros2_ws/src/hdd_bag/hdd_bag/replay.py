@@ -57,9 +57,14 @@ import numpy as np
 
 from hdd_bag import bag as hbag
 from hdd_bringup.processes import die_with, stop_groups
-from hdd_common import registry, wire
+from hdd_common import pairing, registry, wire
 from hdd_common import topics as tp
-from hdd_common.describe import config_to_json, new_run_id, run_description, to_jsonable
+from hdd_common.describe import (
+    config_to_json,
+    new_run_id,
+    run_description,
+    to_jsonable,
+)
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns, step_to_sec_nanosec
 
@@ -339,7 +344,8 @@ def republish(path: str | Path, *, rate: float | None = None,
 # driving a live NN node
 # --------------------------------------------------------------------------------------------
 
-def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> list[str]:
+def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None,
+                       run_token: str | None = None) -> list[str]:
     """``-p`` overrides that make an ``nn_node`` run exactly ``config`` (a recorded add-on
     configuration dict: its fields and ``kind``, an RBF configuration without one).
 
@@ -362,15 +368,18 @@ def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None) -> 
         p[spec.name] = list(v) if isinstance(v, tuple) else v
     if run_id:
         p['run_id'] = run_id
+    if run_token is not None:
+        p['run_token'] = run_token
     return ros_overrides(p)
 
 
 def nn_node_command(config: dict, ts_s: float, *, run_id: str | None = None,
                     timeout_s: float = 10.0, startup_timeout_s: float = 60.0,
-                    python: str | None = None) -> list[str]:
+                    python: str | None = None, run_token: str | None = None) -> list[str]:
     """argv of an ``nn_node`` process running ``config`` (see :func:`nn_node_parameters`)."""
     return [python or sys.executable, '-m', 'hdd_nn.nn_node', '--ros-args',
-            *nn_node_parameters(config, ts_s, run_id), '-p', f'timeout_s:={float(timeout_s)!r}',
+            *nn_node_parameters(config, ts_s, run_id, run_token),
+            '-p', f'timeout_s:={float(timeout_s)!r}',
             '-p', f'startup_timeout_s:={float(startup_timeout_s)!r}']
 
 
@@ -563,6 +572,8 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
         raise ReplayError(f'bag {str(path)!r} has no measurements')
     ts_s = sc.ts_s
     run_id = new_run_id()
+    # The node the drive starts is paired by a fresh token; a running one by the shell's.
+    token = pairing.new_token() if start_node else pairing.default_token()
     scen = {k: v for k, v in (src.scenario_dict or {}).items() if k != 'plant_model'}
     scen.update(source_plant_model=src.plant_model, replay_of=str(path),
                 source_run_id=src.run_id, drive='nn')
@@ -590,11 +601,12 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
             node_name = f'replay_nn_{run_id[:8]}'
             proc = subprocess.Popen(
                 [*nn_node_command(config, ts_s, run_id=run_id, timeout_s=timeout_s,
-                                  startup_timeout_s=timeout_s), '-r', f'__node:={node_name}'],
+                                  startup_timeout_s=timeout_s, run_token=token),
+                 '-r', f'__node:={node_name}'],
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                 start_new_session=True, preexec_fn=die_with(os.getpid()))
             known = _own_publishers(node, node_name, proc, deadline)
-        master = _drive_master(node, run_id, description, known)
+        master = _drive_master(node, run_id, description, known, token)
         waiter = master.waiter
         pub_clock = create_publisher(node, tp.CLOCK)
         desc_waiter = InputWaiter(node, [(tp.NN_DESCRIPTION,
@@ -627,7 +639,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
             raise ReplayError(f'the NN node of run {run_id} (participant {pin.hex()}) '
                               f'announces {diff[0]} {diff[1]!r}, requested {diff[2]!r}')
         # the run starts: from here on a failure leaves a bag that says so
-        plant_buf = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description)
+        plant_buf = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description, frame_id=token)
         plant_f = wire.PLANT_DESCRIPTION.decode(plant_buf)
         writer = hbag.RunBagWriter(
             out, run_description(plant_f, None, nn_desc[0]),
@@ -700,7 +712,8 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
     return DriveResult(Path(out), writer.complete_samples, status, du, dfh, rc, run_id, counts)
 
 
-def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes]):
+def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes],
+                  token: str = ''):
     """The drive's :class:`hdd_common.ros.LockstepMaster`, with the inputs of ``known``
     (index -> GID of the node the drive started) pinned before the handshake.
 
@@ -713,7 +726,7 @@ def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes]
     from hdd_common.ros import LockstepMaster
 
     return LockstepMaster(node, [tp.U_NN, tp.NN_STATE], run_id=run_id, description=description,
-                          pinned=known)
+                          pinned=known, token=token)
 
 
 def _node_failed(proc: subprocess.Popen) -> ReplayError:

@@ -25,6 +25,7 @@ import contextlib
 import math
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -37,7 +38,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from hdd_bringup.processes import die_with, stop_groups
-from hdd_common import registry
+from hdd_common import pairing, registry
 from hdd_common.describe import new_run_id
 from hdd_common.params_yaml import ros_overrides, write_params_file
 from hdd_common.scenario import StepScenario
@@ -119,7 +120,7 @@ def ros_environment(domain_id: int, base: Mapping[str, str] | None = None) -> di
 def node_command(package: str, executable: str, *, params_files: Sequence[str | Path] = (),
                  params: Mapping[str, Any] | None = None,
                  executable_path: str | Path | None = None,
-                 python: str | None = None) -> list[str]:
+                 python: str | None = None, namespace: str = '') -> list[str]:
     """argv of one node: ``python -m <package>.<executable> --ros-args ...``.
 
     Parameters
@@ -134,6 +135,9 @@ def node_command(package: str, executable: str, *, params_files: Sequence[str | 
         Run this executable instead (e.g. ``install/<pkg>/lib/<pkg>/<exe>`` of a colcon build).
     python : str, optional
         Interpreter for the ``-m`` form (default ``sys.executable``).
+    namespace : str
+        Put the node (and with it every topic, all relative) under this namespace
+        (``-r __ns:=NS``; '' : the root).
     """
     argv = ([str(executable_path)] if executable_path is not None
             else [python or sys.executable, '-m', f'{package}.{executable}'])
@@ -141,7 +145,27 @@ def node_command(package: str, executable: str, *, params_files: Sequence[str | 
     for f in params_files:
         ros += ['--params-file', str(f)]
     ros += ros_overrides(params or {})
+    if namespace:
+        ros += ['-r', f'__ns:={check_namespace(namespace)}']
     return argv + (['--ros-args', *ros] if ros else [])
+
+
+_NAMESPACE = re.compile(r'^(/[A-Za-z][A-Za-z0-9_]*)+$')
+
+
+def check_namespace(namespace: str) -> str:
+    """A ROS namespace for a whole graph (``/drive1``, ``/rack/drive1``).
+
+    Raises
+    ------
+    GraphError
+        Naming the value (it must be absolute: ``/`` then names of letters, digits and ``_``,
+        each starting with a letter).
+    """
+    if not isinstance(namespace, str) or not _NAMESPACE.match(namespace):
+        raise GraphError(f'namespace {namespace!r}: must be absolute, e.g. /drive1 (names of '
+                         'letters, digits and _, each starting with a letter)')
+    return namespace
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,11 +360,13 @@ class NodeGraph:
 
     def start_node(self, name: str, *, params_files: Sequence[str | Path] = (),
                    params: Mapping[str, Any] | None = None,
-                   executable_path: str | Path | None = None) -> subprocess.Popen:
+                   executable_path: str | Path | None = None,
+                   namespace: str = '') -> subprocess.Popen:
         """Start one of :data:`NODES` (``plant``, ``controller``, ``nn``) by name."""
         package, executable = NODES[name]
         return self.start(name, node_command(package, executable, params_files=params_files,
-                                             params=params, executable_path=executable_path))
+                                             params=params, executable_path=executable_path,
+                                             namespace=namespace))
 
     def pid(self, name: str) -> int:
         """Process id (and process group id) of one process of the graph."""
@@ -430,7 +456,7 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
                         trace_path: str | Path = '', timeout_s: float = 10.0,
                         startup_timeout_s: float = 60.0, wait_for_recorder: bool = False,
                         record_weights: bool = False, run_id: str = '',
-                        controller: str = '') -> dict[str, dict[str, Any]]:
+                        controller: str = '', run_token: str = '') -> dict[str, dict[str, Any]]:
     """Parameters of the plant, controller and NN nodes for one scenario.
 
     The plant is the registered model whose scenarios are of the scenario's type (every
@@ -442,7 +468,8 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
     ``scenario.nn`` names (itself or a named configuration of it) and ``config`` that name. The
     peers wait longer for the plant than the plant waits for them, so that a dead peer is
     reported by the plant (naming topic and step) before a peer gives up on the silent plant.
-    With ``run_id`` the plant announces that id and the peers join that run only.
+    With ``run_id`` the plant announces that id and the peers join that run only; with
+    ``run_token`` every node is paired by it (:mod:`hdd_common.pairing`).
     """
     use_nn = scenario.nn != 'off'
     peer_timeout_s = peer_timeout(timeout_s)
@@ -450,6 +477,8 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
     run = {'use_nn': use_nn, 'timeout_s': timeout_s, 'startup_timeout_s': startup_timeout_s,
            'wait_for_recorder': wait_for_recorder, 'trace_path': str(trace_path),
            'record_weights': record_weights, 'run_id': run_id}
+    pair = {'run_token': run_token} if run_token else {}
+    run.update(pair)
     plant = {'plant_model': part.name,
              **{f: getattr(scenario, f) for f in part.scenario_fields()}, **run}
     if substeps is not None:
@@ -457,14 +486,14 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
     out = {'plant': plant,
            'controller': {'kind': controller or part.controller, 'ts_s': scenario.ts_s,
                           'timeout_s': peer_timeout_s, 'startup_timeout_s': startup_timeout_s,
-                          'run_id': run_id}}
+                          'run_id': run_id, **pair}}
     if use_nn:
         kind = registry.config_owner(scenario.nn)
         if kind is None:  # an unknown name: the node refuses it in one line
             kind = registry.DEFAULTS['compensator']
         out['nn'] = {'kind': kind, 'config': '' if scenario.nn == kind else scenario.nn,
                      'ts_s': scenario.ts_s, 'timeout_s': peer_timeout_s,
-                     'startup_timeout_s': startup_timeout_s, 'run_id': run_id}
+                     'startup_timeout_s': startup_timeout_s, 'run_id': run_id, **pair}
     return out
 
 
@@ -496,17 +525,21 @@ def table2_params_file(name: str) -> Path:
     raise GraphError(f"NN parameter file {fname} not found in {', '.join(map(str, dirs))}")
 
 
-def node_params_files(scenario: Scenario, params_file: Path) -> dict[str, list[Path]]:
+def node_params_files(scenario: Scenario, params_file: Path, *,
+                      table2_file: bool = True) -> dict[str, list[Path]]:
     """``--params-file`` arguments of each node of :func:`scenario_parameters`, in order.
 
     Every node reads the run's ``params_file``; for a spin-stand scenario with a Table 2 set
     the NN node reads that set's parameter file first (the shared file, read last, holds only
-    the configuration name, ts_s and timeouts, so the set's fields come from its file).
+    the configuration name, ts_s and timeouts, so the set's fields come from its file). Not
+    with ``table2_file`` false (a graph under a namespace: the shipped files name the root
+    node); the configuration name presets the very same numbers.
     """
     files = {'plant': [params_file], 'controller': [params_file]}
     if scenario.nn != 'off':
         files['nn'] = [params_file]
-        if isinstance(scenario, SpinStandScenario) and scenario.nn in TABLE2_FILES:
+        if (table2_file and isinstance(scenario, SpinStandScenario)
+                and scenario.nn in TABLE2_FILES):
             files['nn'] = [table2_params_file(scenario.nn), params_file]
     return files
 
@@ -529,7 +562,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  wait_for_recorder: bool = False, record_weights: bool = False,
                  executables: Mapping[str, str | Path] | None = None,
                  run_id: str | None = None, placement: Placement | None = None,
-                 controller: str = '') -> GraphRun:
+                 controller: str = '', run_token: str | None = None,
+                 namespace: str = '') -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -565,6 +599,14 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         Where each process runs (see :class:`NodeGraph`), e.g. one network namespace each.
     controller : str
         The controller kind (default: the plant model's, see :func:`scenario_parameters`).
+    run_token : str, optional
+        The run token every node is paired by (default: a fresh one,
+        :func:`hdd_common.pairing.new_token`); the processes of ``extra`` get it as the
+        environment variable :data:`hdd_common.pairing.TOKEN_ENV`, their ``run_token``
+        default. ``''`` pairs the run without a token (as nodes started by hand).
+    namespace : str
+        Run the whole graph under this namespace (``/drive1``; the processes of ``extra``
+        must be given it themselves, e.g. ``recorder_command(namespace=...)``).
 
     Raises
     ------
@@ -575,21 +617,27 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     """
     if wall_timeout_s is None:
         wall_timeout_s = startup_timeout_s + 120.0 + scenario.n_steps * 0.01
-    with NodeGraph(domain_id=domain_id, log_dir=log_dir, placement=placement) as g:
+    token = pairing.new_token() if run_token is None else pairing.check_token(run_token)
+    if namespace:
+        check_namespace(namespace)
+    env = {**os.environ, pairing.TOKEN_ENV: token}
+    with NodeGraph(domain_id=domain_id, log_dir=log_dir, placement=placement, env=env) as g:
         trace_path = g.log_dir / 'trace.npz'
         params = scenario_parameters(scenario, substeps=substeps, trace_path=trace_path,
                                      timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
                                      wait_for_recorder=wait_for_recorder,
                                      record_weights=record_weights,
-                                     run_id=run_id or new_run_id(), controller=controller)
-        pfile = write_params_file(g.log_dir / 'params.yaml', params)
-        files = node_params_files(scenario, pfile)
+                                     run_id=run_id or new_run_id(), controller=controller,
+                                     run_token=token)
+        pfile = write_params_file(g.log_dir / 'params.yaml', params,
+                                  any_namespace=bool(namespace))
+        files = node_params_files(scenario, pfile, table2_file=not namespace)
         (g.log_dir / 'domain_id').write_text(f'{g.domain_id}\n')
         for name, argv in extra:
             g.start(name, argv)
         for name in params:
             g.start_node(name, params_files=files[name],
-                         executable_path=(executables or {}).get(name))
+                         executable_path=(executables or {}).get(name), namespace=namespace)
         result = g.wait(timeout_s=wall_timeout_s)
         if not result.ok:
             raise GraphError('graph run failed:\n' + result.describe(), result)

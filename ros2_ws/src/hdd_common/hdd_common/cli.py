@@ -23,7 +23,8 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def finite(kind: str, positive: bool = False):
+def finite(kind: str, positive: bool = False, bound: float | None = None):
+    """An argparse type: a finite number (positive; at most ``bound`` in magnitude)."""
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -32,6 +33,9 @@ def finite(kind: str, positive: bool = False):
         if not math.isfinite(v) or (positive and v <= 0.0):
             cond = 'positive and finite' if positive else 'finite'
             raise argparse.ArgumentTypeError(f'{kind} must be {cond}, got {text!r}')
+        if bound is not None and abs(v) > bound:
+            raise argparse.ArgumentTypeError(f'{kind} must lie in [-{bound:g}, {bound:g}], '
+                                             f'got {text!r}')
         return v
     return parse
 

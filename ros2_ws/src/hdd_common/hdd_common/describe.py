@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from hdd_common.pairing import check_token
 from hdd_common.registry import LEGACY_COMPENSATOR
 
 
@@ -60,6 +61,20 @@ def scenario_line(sc: Any) -> str:
 
 def _nan_if_none(v: float | None) -> float:
     return math.nan if v is None else float(v)
+
+
+def description_token(frame: Any) -> str:
+    """The run token a description frame carries in its ``header.frame_id`` ('' for none,
+    or for a ``frame_id`` that is no token: a description is untrusted input).
+
+    Every description of a run paired by a token (:mod:`hdd_common.pairing`) carries it there,
+    so that its JSON fields stay exactly the configuration they describe.
+    """
+    token = getattr(frame, 'frame_id', '')
+    try:
+        return check_token(token)
+    except ValueError:
+        return ''
 
 
 def plant_description(model: str, scenario: Any, plant_params: Any, *, use_nn: bool,
@@ -153,7 +168,9 @@ class RunDescription:
     controller : dict or None
         ``kind``, ``ts_s``, the PID gains (kind ``pid``) and ``sos``.
     nn_config : dict or None
-        Every ``RbfConfig`` field (None: no NN in the run).
+        Every field of the add-on's configuration (None: no NN in the run).
+    run_token : str
+        The run token the plant announced ('' : a run paired without one).
     """
 
     run_id: str
@@ -165,6 +182,7 @@ class RunDescription:
     plant_params: dict
     controller: dict | None = None
     nn_config: dict | None = None
+    run_token: str = ''
 
 
 def run_description(plant: Any, controller: Any = None, nn: Any = None) -> RunDescription:
@@ -176,5 +194,7 @@ def run_description(plant: Any, controller: Any = None, nn: Any = None) -> RunDe
     return RunDescription(
         run_id=plant.run_id, plant_model=plant.plant_model, ts_s=plant.ts_s,
         n_samples=plant.n_samples, use_nn=plant.use_nn,
-        scenario=json.loads(plant.scenario_json), plant_params=json.loads(plant.plant_params_json),
-        controller=ctrl, nn_config=json.loads(nn.config_json) if nn is not None else None)
+        scenario=json.loads(plant.scenario_json),
+        plant_params=json.loads(plant.plant_params_json),
+        controller=ctrl, nn_config=json.loads(nn.config_json) if nn is not None else None,
+        run_token=description_token(plant))

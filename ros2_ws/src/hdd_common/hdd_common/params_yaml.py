@@ -40,11 +40,14 @@ def ros_overrides(params: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def write_params_file(path: str | Path, params: Mapping[str, Mapping[str, Any]]) -> Path:
-    """Write ``{node: {name: value}}`` as a ROS 2 parameter file (``node: ros__parameters:``)."""
+def write_params_file(path: str | Path, params: Mapping[str, Mapping[str, Any]], *,
+                      any_namespace: bool = False) -> Path:
+    """Write ``{node: {name: value}}`` as a ROS 2 parameter file (``node: ros__parameters:``;
+    with ``any_namespace`` the sections are ``/**/node``, which reach the node in every
+    namespace)."""
     lines = []
     for node, values in params.items():
-        lines += [f'{node}:', '  ros__parameters:']
+        lines += [f"{'/**/' if any_namespace else ''}{node}:", '  ros__parameters:']
         lines += [f'    {k}: {yaml_value(v)}' for k, v in values.items()]
     path = Path(path)
     path.write_text('\n'.join(lines) + '\n')

@@ -24,6 +24,7 @@ import faulthandler
 import importlib
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -39,7 +40,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
 
-from hdd_common import registry, topics, wire
+from hdd_common import pairing, registry, topics, wire
+from hdd_common.describe import description_token
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from hdd_common.params import (  # noqa: F401 - re-exported: the nodes' parameter API
     ParameterError,
@@ -291,6 +293,12 @@ class InputWaiter:
         ``frame_id`` (never applied).
     late_hellos : int
         Handshake messages that arrived after the handshake (harmless, not counted as faults).
+    shown : list of str
+        The subscriptions' resolved names (with the node's namespace), for messages.
+    on_foreign : callable or None
+        ``on_foreign(index, buffer, gid)``, called for each message of a publisher other than
+        the pinned one before it is dropped (the plant checks it for a second answer to its
+        run: a collision).
     """
 
     def __init__(self, node: Node, subscriptions: Sequence[tuple[topics.Topic, Any]],
@@ -314,6 +322,9 @@ class InputWaiter:
         self.foreign = dict.fromkeys(self.names, 0)
         self.malformed = dict.fromkeys(self.names, 0)
         self.late_hellos = 0
+        self.shown = [getattr(sub, 'topic_name', n) for sub, n in zip(self._subs, self.names,
+                                                                        strict=True)]
+        self.on_foreign: Callable[[int, bytes, bytes], None] | None = None
 
     def destroy(self) -> None:
         """Release the guard condition (the wait set goes with the object)."""
@@ -342,6 +353,8 @@ class InputWaiter:
             buf, gid = r
             if pin is not None and gid != pin:
                 self.foreign[name] += 1
+                if self.on_foreign is not None:
+                    self.on_foreign(i, buf, gid)
                 continue
             try:
                 return self._codecs[i].decode(buf), gid
@@ -438,7 +451,7 @@ class InputWaiter:
                     self._last = pending[0]
                 break
             if time.monotonic() >= deadline:
-                missing = [self.names[i] for i in expected if i not in got]
+                missing = [self.shown[i] for i in expected if i not in got]
                 raise LockstepTimeoutError(missing, step, timeout_s)
         for i in range(len(self._subs)):
             if i not in expected:
@@ -554,11 +567,39 @@ def params_files(args: Sequence[str]) -> list[str]:
     return out
 
 
+def ros_remap(args: Sequence[str], key: str) -> str | None:
+    """The value of a ``-r KEY:=VALUE`` remap among the ``--ros-args`` of ``args`` (e.g.
+    ``__ns``), the last one winning; None without one."""
+    out, in_ros = None, False
+    it = iter(args)
+    for a in it:
+        if a == '--ros-args':
+            in_ros = True
+        elif a == '--':
+            in_ros = False
+        elif in_ros and a in ('-r', '--remap'):
+            rule = next(it, '')
+            if rule.startswith(f'{key}:='):
+                out = rule[len(key) + 2:]
+    return out
+
+
+def section_reaches(key: str, fqn: str) -> bool:
+    """Whether a parameter file section ``key`` reaches the node of fully qualified name
+    ``fqn``, as rcl matches them (``plant`` is ``/plant``; ``*`` one name, ``**`` any)."""
+    parts = [p for p in str(key).strip('/').split('/') if p]
+    rx = ''
+    for part in parts:
+        rx += '(/[^/]+)*' if part == '**' else '/[^/]+' if part == '*' else '/' + re.escape(part)
+    return re.fullmatch(rx or '/', fqn) is not None
+
+
 def check_params_files(node_name: str, args: Sequence[str]) -> None:
     """Refuse parameter files whose sections reach no node, or none of which reaches this one.
 
-    rclpy silently ignores a section named after no node (``plnt:``), and the node would run
-    on its defaults.
+    rclpy silently ignores a section named after no node (``plnt:``), or one for the node in
+    another namespace (``plant:`` is ``/plant``, not ``/drive1/plant``), and the node would
+    run on its defaults.
 
     Raises
     ------
@@ -569,7 +610,11 @@ def check_params_files(node_name: str, args: Sequence[str]) -> None:
     files = params_files(args)
     if not files:
         return
+    ns = '/' + (ros_remap(args, '__ns') or '/').strip('/')
+    name_here = ros_remap(args, '__node') or node_name
+    fqn = ns.rstrip('/') + '/' + name_here
     mine = False
+    elsewhere = None  # a section for this node's name in another namespace
     for path in files:
         try:
             with open(path) as fh:
@@ -588,7 +633,15 @@ def check_params_files(node_name: str, args: Sequence[str]) -> None:
             if not isinstance(body, dict) or 'ros__parameters' not in body:
                 raise ParameterError(f'parameter file {path!r}: section {key!r} has no '
                                      'ros__parameters')
-            mine = mine or name in (node_name, '**', '*')
+            if section_reaches(key, fqn):
+                mine = True
+            elif name == name_here:
+                elsewhere = (path, key)
+    if not mine and elsewhere is not None:
+        path, key = elsewhere
+        raise ParameterError(f'parameter file {path!r}: section {key!r} is for '
+                             f"/{str(key).strip('/')}, not for this node {fqn}; name it "
+                             f"'/**/{name_here}' to reach it in any namespace")
     if not mine:
         raise ParameterError(f"parameter file {files[-1]!r}: no section for node "
                              f'{node_name!r}')
@@ -732,6 +785,14 @@ def shutdown(node: Node | None, node_name: str, code: int,
         guard.cancel()
 
 
+def check_token_param(token: str, name: str = 'run_token') -> str:
+    """A ``run_token`` parameter value, checked (:func:`hdd_common.pairing.check_token`)."""
+    try:
+        return pairing.check_token(token)
+    except ValueError as exc:
+        raise ParameterError(f'parameter {name}={token!r}: {exc}') from None
+
+
 def wall_deadline(timeout_s: float) -> float:
     """``time.monotonic()`` deadline ``timeout_s`` from now (inf for a non-positive timeout)."""
     return time.monotonic() + timeout_s if timeout_s > 0.0 else math.inf
@@ -747,12 +808,16 @@ def domain_id() -> str:
 # --------------------------------------------------------------------------------------------
 
 class LockstepMaster:
-    """The master's side of the protocol: run id, description, start handshake, run end.
+    """The master's side of the protocol: run id, description, pairing, run end.
 
     Creates the measurement, plant-description and run-end publishers, a subscription of
     every required input (pinned, during the handshake, to the publisher whose hello answer
-    for this run arrived first) and one of the plant descriptions on the domain (another
-    master on the domain is a collision). ``docs/topics.md`` has the protocol.
+    for this run arrived first) and one of the plant descriptions in its namespace (another
+    master there is a collision). Pairing (:mod:`hdd_common.pairing`): with a ``token`` only
+    answers carrying it count; without one the first answer per input is pinned. Either way a
+    second answer for an input from another publisher, during the handshake or at any time
+    of the run (:meth:`check_mid_run` keeps probing, so a late peer answers too), is a
+    collision that stops the run. ``docs/topics.md`` has the protocol.
 
     Parameters
     ----------
@@ -769,20 +834,24 @@ class LockstepMaster:
     pinned : mapping of int to bytes
         Inputs pinned in advance (index -> GID of a peer the caller started itself, from the
         ROS graph): another publisher answering the run there is foreign, not a collision.
+    token : str
+        The run token ('': a run paired without one).
     """
 
     HELLO_PERIOD_S = 0.05
+    PROBE_PERIOD_S = 0.25  # wall seconds between the probes during the run
     COLLISION_CHECK_EVERY = 1000  # samples between checks for another master mid-run
 
     def __init__(self, node: Node, inputs: Sequence[topics.Topic], *, run_id: str,
                  description: Sequence[Any], passive: Iterable[str] = (),
-                 pinned: Mapping[int, bytes] | None = None) -> None:
+                 pinned: Mapping[int, bytes] | None = None, token: str = '') -> None:
         self.node = node
         self.run_id = run_id
+        self.token = token
         self.pub_meas = create_publisher(node, topics.MEASUREMENT)
         self.pub_desc = create_publisher(node, topics.PLANT_DESCRIPTION)
         self.pub_end = create_publisher(node, topics.RUN_END)
-        self._desc = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description)
+        self._desc = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description, frame_id=token)
         subs = [(t, create_subscription(node, t)) for t in inputs]
         self.waiter = InputWaiter(node, subs, passive=passive)
         self._prepinned = dict(pinned or {})
@@ -792,10 +861,12 @@ class LockstepMaster:
         self.other_runs: dict[str, str] = {}  # run id -> participant, other masters seen
         self.handshake_s = math.nan
         self.hellos = 0
+        self.collided = False  # the run stopped on a collision (see announce_end)
+        self._next_probe = math.inf
 
     def other_masters(self) -> list[tuple[str, str]]:
         """Drain the plant descriptions: ``(run id, participant hex)`` of masters first seen
-        now on this domain (this master's own description excluded)."""
+        now in this namespace (this master's own description excluded)."""
         new = []
         while (r := self._others.take(0)) is not None:
             f, gid = r
@@ -806,8 +877,17 @@ class LockstepMaster:
 
     def _collision(self, run_id: str, part: str) -> NodeError:
         return NodeError(f'collision: another plant runs {run_id} (participant {part}) on '
-                         f'ROS_DOMAIN_ID {domain_id()}; one graph per domain, start this one '
-                         'on another ROS_DOMAIN_ID')
+                         f'{self._where()}; one graph per namespace and domain: start this '
+                         'one under another namespace (-r __ns:=/NAME) or ROS_DOMAIN_ID')
+
+    def _where(self) -> str:
+        ns = self.node.get_namespace()
+        return f'ROS_DOMAIN_ID {domain_id()}' + (f' namespace {ns}' if ns != '/' else '')
+
+    def _probe(self) -> None:
+        self.pub_meas.publish(wire.MEASUREMENT.hello(self.run_id, self.hellos,
+                                                     token=self.token))
+        self.hellos += 1
 
     def handshake(self, startup_timeout_s: float,
                   unmatched: Callable[[], list[str]] = list) -> None:
@@ -817,7 +897,7 @@ class LockstepMaster:
         Raises
         ------
         NodeError
-            Another master on the domain, two publishers answering for one input, or
+            Another master in the namespace, two publishers answering for one input, or
             ``unmatched()`` not empty at the deadline.
         LockstepTimeoutError
             An input that never answered, naming it.
@@ -828,7 +908,6 @@ class LockstepMaster:
         deadline = t_start + startup_timeout_s
         need = set(range(len(waiter.names)))
         answered: set[int] = set()
-        seq = 0
         while True:
             for rid, part in self.other_masters():
                 raise self._collision(rid, part)
@@ -844,21 +923,55 @@ class LockstepMaster:
                 waiter.wait(min(0.005, deadline - now), only=())  # SIGINT-aware poll
                 continue
             if now >= deadline:
-                missing = [waiter.names[i] for i in sorted(need - answered)]
+                missing = [waiter.shown[i] for i in sorted(need - answered)]
+                hint = (f'is every peer running on {self._where()}, '
+                        + (f'with run_token {self.token!r}?' if self.token
+                           else 'without a run_token?'))
                 raise LockstepTimeoutError(missing, None, startup_timeout_s,
-                                           what='answering the start handshake',
-                                           hint='is every peer running on this ROS_DOMAIN_ID?')
-            self.pub_meas.publish(wire.MEASUREMENT.hello(self.run_id, seq))
-            seq += 1
+                                           what='answering the start handshake', hint=hint)
+            self._probe()
             next_hello = min(now + self.HELLO_PERIOD_S, deadline)
             while time.monotonic() < next_hello and answered != need:
                 for i in waiter.wait(next_hello - time.monotonic(), need):
                     self._answers(i, answered)
-        self.hellos = seq
         self.handshake_s = time.monotonic() - t_start
         self.node.get_logger().info(
-            f'run {self.run_id}: every peer answered after {seq} hello(s), '
+            f'run {self.run_id}: every peer answered after {self.hellos} hello(s), '
             f'{self.handshake_s:.2f} s; step 0')
+        # From now on a second answer to this run, whenever it comes, is a collision.
+        waiter.on_foreign = self._foreign
+        self._next_probe = time.monotonic() + self.PROBE_PERIOD_S
+
+    def _is_answer(self, i: int, buf: bytes) -> tuple[bool, str]:
+        """(an answer to this run, its token) of an undecoded message on input ``i``."""
+        try:
+            f = self.waiter._codecs[i].decode(buf)
+        except wire.WireError:
+            return False, ''
+        return wire.hello_run_id(f.frame_id) == self.run_id, wire.hello_token(f.frame_id)
+
+    def _second_answer(self, i: int, pin: bytes, gid: bytes) -> NodeError:
+        name = self.waiter.shown[i]
+        self.collided = True
+        return NodeError(f'collision: two publishers answered run {self.run_id} on {name} '
+                         f'({self._who(name, pin)} and {self._who(name, gid)}) on '
+                         f'{self._where()}; pair the run with a run_token, or give each graph '
+                         'its own namespace or ROS_DOMAIN_ID')
+
+    def _who(self, topic: str, gid: bytes) -> str:
+        """``node /ns/name, participant HEX`` of a publisher of ``topic`` (the node's name as
+        the ROS graph reports it, if it does)."""
+        node = ''
+        try:
+            for info in self.node.get_publishers_info_by_topic(topic):
+                if bytes(bytearray(info.endpoint_gid))[:GID_SIZE] == gid[:GID_SIZE]:
+                    ns = info.node_namespace.rstrip('/')
+                    node = f'node {ns}/{info.node_name}, '
+                    break
+        except Exception:  # noqa: BLE001 - a graph query is best effort
+            pass
+        return f'{node}participant {participant(gid).hex()}'
+
 
     def _answers(self, i: int, answered: set[int]) -> None:
         waiter = self.waiter
@@ -869,45 +982,62 @@ class LockstepMaster:
             if pin is not None and gid != pin and i in self._prepinned:
                 waiter.foreign[name] += 1
                 continue
-            if pin is not None and gid != pin:
-                # A second publisher answering this run: two graphs (or two peers of one
-                # role) on one domain. Never let it in; refuse to start.
-                try:
-                    f = waiter._codecs[i].decode(buf)
-                except wire.WireError:
-                    f = None
-                if f is not None and wire.hello_run_id(f.frame_id) == self.run_id:
-                    raise NodeError(f'collision: two publishers answered run {self.run_id} on '
-                                    f'{name} (participants {participant(pin).hex()} and '
-                                    f'{participant(gid).hex()}); one graph per ROS_DOMAIN_ID')
-                waiter.foreign[name] += 1
-                continue
             try:
                 f = waiter._codecs[i].decode(buf)
             except wire.WireError:
                 waiter.malformed[name] += 1
                 continue
             rid = wire.hello_run_id(f.frame_id)
-            if rid == self.run_id:
-                waiter.pins[i] = gid
-                answered.add(i)
-            elif rid is not None:
+            if rid is None:  # a sample before the run: of a stranger, or stale
+                if pin is not None and gid != pin:
+                    waiter.foreign[name] += 1
+                else:
+                    waiter.ignored[name] += 1
+                continue
+            if rid != self.run_id:
                 waiter.foreign[name] += 1  # an answer to another master's probe
-            else:
-                waiter.ignored[name] += 1
+                continue
+            if wire.hello_token(f.frame_id) != self.token:
+                waiter.foreign[name] += 1  # a peer of another pairing: never pinned
+                continue
+            if pin is not None and gid != pin:
+                # A second publisher answering this run: two graphs (or two peers of one
+                # role) in one namespace. Never let it in; refuse to start.
+                raise self._second_answer(i, pin, gid)
+            waiter.pins[i] = gid
+            answered.add(i)
+
+    def _foreign(self, i: int, buf: bytes, gid: bytes) -> None:
+        """During the run: a message of an unpinned publisher on input ``i``; an answer to
+        this run (with its token) is a collision."""
+        if i in self._prepinned:
+            return
+        mine, token = self._is_answer(i, buf)
+        if mine and token == self.token:
+            raise self._second_answer(i, self.waiter.pins[i], gid)
 
     def check_mid_run(self, k: int) -> None:
-        """Every :attr:`COLLISION_CHECK_EVERY` samples: log a master that appeared on the
-        domain (its messages never reach the loop: every input is pinned)."""
+        """Once per sample: a probe every :attr:`PROBE_PERIOD_S` (wall), so that a peer that
+        joins late answers and is seen; every :attr:`COLLISION_CHECK_EVERY` samples, log a
+        master that appeared in the namespace (its messages never reach the loop: every input
+        is pinned)."""
+        if time.monotonic() >= self._next_probe:
+            self._probe()
+            self._next_probe = time.monotonic() + self.PROBE_PERIOD_S
         if k % self.COLLISION_CHECK_EVERY == 0:
             for rid, part in self.other_masters():
                 self.node.get_logger().warning(
-                    f'another plant runs {rid} (participant {part}) on ROS_DOMAIN_ID '
-                    f'{domain_id()}; its messages are ignored')
+                    f'another plant runs {rid} (participant {part}) on {self._where()}; its '
+                    'messages are ignored')
 
-    def announce_end(self, n: int, last_stamp: tuple[int, int], timeout_s: float) -> None:
-        """Publish the run end (transient local) and wait until every subscriber has it."""
-        self.pub_end.publish(wire.RUN_END.encode(*last_stamp, self.run_id, n))
+    def announce_end(self, n: int, last_stamp: tuple[int, int], timeout_s: float,
+                     reason: str = '') -> None:
+        """Publish the run end (transient local) and wait until every subscriber has it.
+
+        ``reason`` (``header.frame_id``, e.g. ``'collision'``) marks a run the plant stopped
+        after ``n`` samples: every peer and the recorder of the run then end with it.
+        """
+        self.pub_end.publish(wire.RUN_END.encode(*last_stamp, self.run_id, n, frame_id=reason))
         # Transient local keeps it for late joiners; wait until the current ones have it.
         if not self.pub_end.wait_for_all_acked(Duration(seconds=timeout_s)):
             self.node.get_logger().warning('run end not acknowledged by every subscriber '
@@ -923,17 +1053,19 @@ class ReactiveNode(LockstepNode):
 
     The loop blocks on the measurement, run-end and plant-description subscriptions (no
     timers, no executor). The node joins exactly one run: the first whose hello it sees (or
-    the one named by the ``run_id`` parameter), once that plant's description has arrived
-    and its ``ts_s`` is the node's. It then pins the measurement and the run end to that
-    plant, announces its own description for the run, and answers that run's hellos on every
-    output topic without touching the core; hellos of any other run are never answered. A
-    measurement of the plant stamped with the next expected t_k goes to :meth:`on_sample`;
-    anything else is ignored and counted. The node exits 0 on its run's end, 1 if the plant
-    stays silent for longer than ``startup_timeout_s`` before its first message or
-    ``timeout_s`` afterwards.
+    the one named by the ``run_id`` parameter) whose pairing is the node's (the same
+    ``run_token``, or none on both sides: :mod:`hdd_common.pairing`), once that plant's
+    description has arrived and its ``ts_s`` is the node's. It then pins the measurement and
+    the run end to that plant, announces its own description for the run, and answers that
+    run's hellos on every output topic without touching the core; hellos of any other run are
+    never answered. A measurement of the plant stamped with the next expected t_k goes to
+    :meth:`on_sample`; anything else is ignored and counted. The node exits 0 on its run's
+    end, 1 if the plant ends the run early (a collision), or stays silent for longer than
+    ``startup_timeout_s`` before its first message or ``timeout_s`` afterwards.
 
-    Subclasses set ``ts_s``, ``timeout_s``, ``startup_timeout_s``, ``join_run_id`` in
-    :meth:`configure` and call :meth:`create_peer_topics`.
+    Subclasses set ``ts_s``, ``timeout_s``, ``startup_timeout_s``, ``join_run_id`` and
+    ``run_token`` in :meth:`configure` (:meth:`peer_settings`) and call
+    :meth:`create_peer_topics`.
     """
 
     PEER_PARAMS = (
@@ -946,12 +1078,33 @@ class ReactiveNode(LockstepNode):
         ParamSpec('run_id', '',
                   "join only the run with this id (an orchestrator's choice); empty: the "
                   'first run whose start handshake this node sees'),
+        ParamSpec('run_token', pairing.default_token(),
+                  'pair with the plant of this run token only (default: the environment '
+                  f'variable {pairing.TOKEN_ENV}); empty: only a plant without one '
+                  '(hdd_common.pairing)'),
     )
+
+    WARN_IGNORED = 5  # ignored measurements logged one by one; the rest are counted
 
     ts_s: float
     timeout_s: float
     startup_timeout_s: float
     join_run_id: str = ''
+    run_token: str = ''
+
+    def peer_settings(self, values: Mapping[str, Any]) -> None:
+        """Take the peer parameters (timeouts, ``run_id``, ``run_token``) from ``values``.
+
+        Raises
+        ------
+        ParameterError
+            A timeout that is not positive and finite, or a malformed ``run_token``.
+        """
+        require_positive_finite(values, 'timeout_s', 'startup_timeout_s')
+        self.timeout_s = values['timeout_s']
+        self.startup_timeout_s = values['startup_timeout_s']
+        self.join_run_id = values['run_id']
+        self.run_token = check_token_param(values['run_token'])
 
     def create_peer_topics(self, outputs: Sequence[topics.Topic],
                            description: topics.Topic) -> list:
@@ -991,14 +1144,22 @@ class ReactiveNode(LockstepNode):
         raise NotImplementedError  # pragma: no cover
 
     def _on_hello(self, f: Any, gid: bytes) -> None:
-        """A probe: join its run if free, answer it if it is this node's run."""
+        """A probe: join its run if free and paired like this node, answer it if it is this
+        node's run."""
         rid = wire.hello_run_id(f.frame_id)
         waiter = self._waiter
         if self.run_id is None:
             if self.join_run_id and rid != self.join_run_id:
                 self.foreign_hellos += 1
                 return
+            theirs = wire.hello_token(f.frame_id)
             desc = self._plants.get(participant(gid))
+            if desc is not None and desc.run_id == rid and theirs != description_token(desc):
+                theirs = None  # a probe and a description that disagree: no pairing
+            if not pairing.token_matches(self.run_token, theirs):
+                self.foreign_hellos += 1
+                self._not_joining(rid, theirs)
+                return
             if desc is None or desc.run_id != rid:
                 return  # its description is still on the way; the plant probes again
             if desc.ts_s != self.ts_s:
@@ -1007,13 +1168,28 @@ class ReactiveNode(LockstepNode):
             self.run_id = rid
             waiter.pins[0] = gid
             self._plant = participant(gid)
-            self._pub_desc.publish(self._desc_codec.encode(0, 0, rid, *self.description()))
-            self.get_logger().info(f'joined run {rid}')
+            self._pub_desc.publish(self._desc_codec.encode(0, 0, rid, *self.description(),
+                                                           frame_id=self.run_token))
+            self.get_logger().info(f'joined run {rid}'
+                                   + (f' (run_token {self.run_token})' if self.run_token
+                                      else ''))
         elif rid != self.run_id or gid != waiter.pins[0]:
             self.foreign_hellos += 1  # serving a run already: never answer another plant
             return
         for pub, codec in self._outputs:
-            pub.publish(codec.hello(rid, f.nanosec))
+            pub.publish(codec.hello(rid, f.nanosec, token=self.run_token))
+
+    def _not_joining(self, rid: str | None, theirs: str | None) -> None:
+        """Say once per run why this node does not join it (another pairing)."""
+        seen = self.__dict__.setdefault('_refused_runs', set())
+        if rid in seen or len(seen) > 100:
+            return
+        seen.add(rid)
+        what = ('a run_token that disagrees with its description' if theirs is None
+                else f'run_token {theirs!r}' if theirs else 'no run_token')
+        mine = f'run_token {self.run_token!r}' if self.run_token else 'no run_token'
+        self.get_logger().info(f'not joining run {rid}: it is paired by {what}, this node by '
+                               f'{mine}')
 
     def run(self) -> int:
         """The reactive loop (see the class docstring); returns the exit code."""
@@ -1030,7 +1206,7 @@ class ReactiveNode(LockstepNode):
                     continue
                 limit = self.timeout_s if heard else self.startup_timeout_s
                 state = f'after sample {k - 1}' if k else 'before the run'
-                raise NodeError(f'no message on {topics.MEASUREMENT.name} for {limit:g} s '
+                raise NodeError(f'no message on {waiter.shown[0]} for {limit:g} s '
                                 f'(wall) {state}: the plant is gone')
             progressed = False
             for i in ready:
@@ -1043,6 +1219,9 @@ class ReactiveNode(LockstepNode):
                                 participant(gid) != self._plant):
                             waiter.foreign[topics.RUN_END.name] += 1
                             continue
+                        if f.frame_id:  # the plant stopped the run early
+                            raise NodeError(f'the plant stopped run {self.run_id} after '
+                                            f'{f.samples} samples: {f.frame_id}')
                         return self._end(f.samples)
                     elif f.frame_id:
                         if wire.hello_run_id(f.frame_id) is None:
@@ -1060,8 +1239,12 @@ class ReactiveNode(LockstepNode):
                         progressed = True
                     else:
                         waiter.ignored[topics.MEASUREMENT.name] += 1
-                        log.warning(f'ignored a measurement stamped {f.sec}.{f.nanosec:09d} '
-                                    f'while awaiting sample {k}')
+                        if waiter.ignored[topics.MEASUREMENT.name] <= self.WARN_IGNORED:
+                            log.warning(f'ignored a measurement stamped '
+                                        f'{f.sec}.{f.nanosec:09d} while awaiting sample {k}'
+                                        + (' (further ones are only counted)'
+                                           if waiter.ignored[topics.MEASUREMENT.name]
+                                           == self.WARN_IGNORED else ''))
             if progressed:
                 heard = True
                 deadline = wall_deadline(self.timeout_s)
@@ -1086,13 +1269,15 @@ class ReactiveNode(LockstepNode):
 
 
 def create_publisher(node: Node, topic: topics.Topic):
-    """A publisher of ``topic`` with its message class and QoS."""
-    return node.create_publisher(message_type(topic), topic.name, qos_for(topic))
+    """A publisher of ``topic`` with its message class and QoS, by its relative name (so a
+    node's namespace, ``-r __ns:=/drive1``, moves it)."""
+    return node.create_publisher(message_type(topic), topic.relative, qos_for(topic))
 
 
 def create_subscription(node: Node, topic: topics.Topic):
-    """A raw subscription of ``topic`` (never called back: nothing spins these nodes)."""
-    return node.create_subscription(message_type(topic), topic.name, _ignore,
+    """A raw subscription of ``topic`` by its relative name (never called back: nothing spins
+    these nodes)."""
+    return node.create_subscription(message_type(topic), topic.relative, _ignore,
                                     qos_for(topic, reader=True), raw=True)
 
 

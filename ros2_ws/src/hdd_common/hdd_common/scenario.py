@@ -9,6 +9,9 @@ from hdd_common.stamps import check_n_samples, check_ts_s
 
 DISTURBANCES = ('none', 'bias', 'friction', 'full')
 NN_MODES = ('off', 'paper-sim')
+MAX_AMPLITUDE_UM = 1e4
+"""Largest step height, um (1 cm: beyond any drive's stroke; a track-following step is a few
+um, and the plant's numbers stay meaningful far beyond that)."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,9 @@ class StepScenario:
         if not math.isfinite(self.amplitude_um) or self.amplitude_um == 0.0:
             raise ValueError(
                 f'amplitude_um must be finite and non-zero, got {self.amplitude_um!r}')
+        if abs(self.amplitude_um) > MAX_AMPLITUDE_UM:
+            raise ValueError(f'amplitude_um must lie within +-{MAX_AMPLITUDE_UM:g} um, got '
+                             f'{self.amplitude_um!r}')
         if self.disturbance not in DISTURBANCES:
             raise ValueError(
                 f'disturbance must be one of {", ".join(DISTURBANCES)}, got {self.disturbance!r}')

@@ -1,5 +1,9 @@
 """Topic names, message types and QoS settings of the servo graph: the one place they live.
 
+The nodes use every name relative (:attr:`Topic.relative`), so a whole graph moves under a
+namespace with ``--ros-args -r __ns:=/drive1`` (``run_graph.py --namespace``), as multi-robot
+setups do; :attr:`Topic.name` is the name in the root namespace, the one bags record.
+
 No rclpy import here, so the pure core, the bag tools and the docs generator can use them;
 :mod:`hdd_common.ros` turns the QoS settings into ``rclpy`` profiles.
 
@@ -33,6 +37,13 @@ class Topic:
     lockstep: bool
     description: str
     publisher: str = 'plant'
+
+    @property
+    def relative(self) -> str:
+        """The name the nodes use, relative (``hdd/measurement``, ``clock``): in the root
+        namespace it resolves to :attr:`name`, under ``-r __ns:=/drive1`` to
+        ``/drive1/hdd/measurement``; bags and counts keep :attr:`name`."""
+        return self.name.lstrip('/')
 
     def __post_init__(self) -> None:
         if self.publisher not in ROLES:

@@ -30,7 +30,8 @@ PACKAGE = 'hdd_interfaces'
 ENCAPSULATION_LE = b'\x00\x01\x00\x00'  # CDR little endian, no options
 
 HELLO_PREFIX = 'hello/'
-"""``header.frame_id`` of a start-handshake probe or answer: ``'hello/<run id>'``."""
+"""``header.frame_id`` of a start-handshake probe or answer: ``'hello/<run id>'``, or
+``'hello/<run id>/<run token>'`` for a run paired by a token (:mod:`hdd_common.pairing`)."""
 
 HELLO_SEC = -1
 """``header.stamp.sec`` of a hello: before t_0, never the stamp of a sample."""
@@ -248,13 +249,14 @@ class Codec:
                 w.put(*_PRIMITIVES[t], v)
         return ENCAPSULATION_LE + b''.join(w.parts)
 
-    def hello(self, run_id: str, seq: int, *values: Any) -> bytes:
-        """A start-handshake message (``frame_id = 'hello/<run id>'``, stamp ``(-1, seq)``);
-        ``values`` default to zeros for scalar-only types."""
+    def hello(self, run_id: str, seq: int, *values: Any, token: str = '') -> bytes:
+        """A start-handshake message (``frame_id = 'hello/<run id>[/<token>]'``, stamp
+        ``(-1, seq)``); ``values`` default to zeros for scalar-only types."""
         if not values:
             values = tuple(() if t.endswith('[]') else '' if t == 'string' else
                            False if t == 'bool' else 0 for t, _ in self._body)
-        return self.encode(HELLO_SEC, seq, *values, frame_id=HELLO_PREFIX + run_id)
+        fid = HELLO_PREFIX + run_id + (f'/{token}' if token else '')
+        return self.encode(HELLO_SEC, seq, *values, frame_id=fid)
 
     # -- decoding -----------------------------------------------------------------------------
     def decode(self, buf: bytes | memoryview) -> Any:
@@ -306,7 +308,17 @@ class Codec:
 
 def hello_run_id(frame_id: str) -> str | None:
     """The run id of a hello ``frame_id`` (None if ``frame_id`` is not a hello)."""
-    return frame_id[len(HELLO_PREFIX):] if frame_id.startswith(HELLO_PREFIX) else None
+    if not frame_id.startswith(HELLO_PREFIX):
+        return None
+    return frame_id[len(HELLO_PREFIX):].split('/', 1)[0]
+
+
+def hello_token(frame_id: str) -> str:
+    """The run token of a hello ``frame_id`` ('' for none, or if it is not a hello)."""
+    if not frame_id.startswith(HELLO_PREFIX):
+        return ''
+    parts = frame_id[len(HELLO_PREFIX):].split('/', 1)
+    return parts[1] if len(parts) == 2 else ''
 
 
 def finite(*values: float) -> bool:

@@ -27,7 +27,6 @@ from hdd_common.ros import (
     core_error,
     declare_parameters,
     declare_part,
-    require_positive_finite,
     run_node,
 )
 from hdd_controller.linear import PidParams
@@ -71,11 +70,8 @@ class ControllerNode(ReactiveNode):
             raise
         except ValueError as exc:
             raise core_error(exc, v) from None
-        require_positive_finite(v, 'timeout_s', 'startup_timeout_s')
         self.ts_s = v['ts_s']
-        self.timeout_s = v['timeout_s']
-        self.startup_timeout_s = v['startup_timeout_s']
-        self.join_run_id = v['run_id']
+        self.peer_settings(v)
         self.ctrl.reset()
         self._description = controller_description(kind, self.ctrl, values)
         (self._pub,) = self.create_peer_topics([topics.U_LINEAR],

@@ -108,7 +108,8 @@ class NnNode(ReactiveNode):
         base = part.config(name) if name != CUSTOM else None
         v = declare_parameters(self, (kind_spec, CONFIG_PARAM, *BASE_PARAMS,
                                       *field_params(base, part)))
-        require_positive_finite(v, 'ts_s', 'timeout_s', 'startup_timeout_s')
+        require_positive_finite(v, 'ts_s')
+        self.peer_settings(v)
         label = base.name if base is not None else CUSTOM
         try:
             cfg = part.from_values(v, name=label, ts_s=base.ts_s if base else v['ts_s'])
@@ -118,9 +119,6 @@ class NnNode(ReactiveNode):
                 f'{cfg.ts_s!r}, the sample period configuration {label!r} is tuned for')
         self.config = cfg
         self.ts_s = v['ts_s']
-        self.timeout_s = v['timeout_s']
-        self.startup_timeout_s = v['startup_timeout_s']
-        self.join_run_id = v['run_id']
         self.nn = part.build(cfg)
         self.nn.reset()
         self._pub_u, self._pub_state = self.create_peer_topics(

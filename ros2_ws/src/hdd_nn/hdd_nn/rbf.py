@@ -139,7 +139,12 @@ class RbfConfig:
             object.__setattr__(self, field, _float_tuple(field, getattr(self, field)))
         lengths = {field: len(getattr(self, field)) for field in per_node}
         if len(set(lengths.values())) != 1 or lengths['gamma'] < 1:
-            listed = ', '.join(f'{k}={v}' for k, v in lengths.items())
+            # Name the odd one out first (the one the message is about): the fields whose
+            # length differs from the most common one.
+            counts = [list(lengths.values()).count(n) for n in lengths.values()]
+            common = list(lengths.values())[counts.index(max(counts))]
+            odd = sorted(lengths, key=lambda f: lengths[f] == common)
+            listed = ', '.join(f'{k}={lengths[k]}' for k in odd)
             raise ValueError(f'per-node fields must have equal lengths >= 1, got {listed}')
         for field in ('widths_y_um', 'widths_dy_um', 'gamma'):
             for i, v in enumerate(getattr(self, field)):

@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_common import registry, topics, wire
+from hdd_common import pairing, registry, topics, wire
 from hdd_common.describe import new_run_id, plant_description, scenario_line
 from hdd_common.exits import EXIT_OK
 from hdd_common.ros import (
@@ -46,6 +46,7 @@ from hdd_common.ros import (
     NodeError,
     ParameterError,
     ParamSpec,
+    check_token_param,
     core_error,
     create_publisher,
     declare_parameters,
@@ -81,6 +82,10 @@ RUN_PARAMS = (
               'its ack of sample k-1'),
     ParamSpec('trace_path', '', "write the run's trace here ('.npz' or '.csv'; empty: none)"),
     ParamSpec('run_id', '', "the run's id, announced to every peer (empty: a fresh UUID)"),
+    ParamSpec('run_token', pairing.default_token(),
+              'pair the run by this token: only peers with it are taken (default: the '
+              f'environment variable {pairing.TOKEN_ENV}); empty: the first answer per input, '
+              'and any second one is a collision (hdd_common.pairing)'),
     ParamSpec('record_weights', False,
               'with use_nn and trace_path: also collect /hdd/nn_state (w(k) and f_hat(k)) '
               'for the trace; otherwise f_hat(k) = -u_NL(k), its definition, and no weights'),
@@ -127,6 +132,7 @@ class PlantNode(LockstepNode):
         except ValueError as exc:
             raise core_error(exc, v) from None
         require_positive_finite(v, 'timeout_s', 'startup_timeout_s')
+        self.run_token = check_token_param(v['run_token'])
         self.trace_path = Path(v['trace_path']) if v['trace_path'] else None
         if self.trace_path is not None:
             if self.trace_path.suffix not in ('.npz', '.csv'):
@@ -155,7 +161,7 @@ class PlantNode(LockstepNode):
                                  use_nn=self.use_nn,
                                  wait_for_recorder=self.v['wait_for_recorder'])
         self.master = LockstepMaster(self, inputs, run_id=self.run_id, description=desc,
-                                     passive=[topics.NN_STATE.name])
+                                     passive=[topics.NN_STATE.name], token=self.run_token)
         self.waiter = self.master.waiter
         self.pub_meas = self.master.pub_meas
         self.pub_truth = create_publisher(self, topics.PLANT_TRUTH)
@@ -177,7 +183,11 @@ class PlantNode(LockstepNode):
         log = self.get_logger()
         log.info(f"run {self.run_id}: {self._describe()}, NN {'on' if self.use_nn else 'off'}; "
                  f"waiting for {', '.join(self.waiter.names)}")
-        self.master.handshake(self.v['startup_timeout_s'], self._unmatched)
+        try:
+            self.master.handshake(self.v['startup_timeout_s'], self._unmatched)
+        except NodeError:
+            self._stop_on_collision(0)
+            raise
         self.k = 0
         self.trace = (TraceWriter(self.trace_path, None if self.collect_nn else 0)
                       if self.trace_path is not None else None)
@@ -188,6 +198,7 @@ class PlantNode(LockstepNode):
             self._finish()
         except BaseException:
             self._close_trace(self._summary(time.perf_counter() - t0), complete=False)
+            self._stop_on_collision(self.k)
             raise
         summary = self._summary(loop_s)
         odd = '; '.join(f'{kind} ' + ', '.join(f'{k} {v}' for k, v in per.items())
@@ -196,6 +207,13 @@ class PlantNode(LockstepNode):
                  f'us/sample (wall); messages {odd}')
         self._close_trace(summary, complete=True)
         return EXIT_OK
+
+    def _stop_on_collision(self, n: int) -> None:
+        """After a collision: end the run for every peer and the recorder (``collision``),
+        so that none of them waits for its timeout."""
+        if self.master.collided:
+            last = stamp_of(max(n - 1, 0), self.ts_s)
+            self.master.announce_end(n, last, min(self.v['timeout_s'], 2.0), reason='collision')
 
     def progress(self) -> str:
         """``' at step k of n (run R)'`` (before the loop: the handshake)."""
@@ -207,6 +225,7 @@ class PlantNode(LockstepNode):
     def _summary(self, loop_s: float) -> dict:
         return {
             'run_id': self.run_id,
+            'run_token': self.run_token,
             'plant_model': self.model,
             'samples': self.k,
             'loop_wall_s': loop_s,

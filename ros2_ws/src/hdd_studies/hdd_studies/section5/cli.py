@@ -13,13 +13,16 @@ from pathlib import Path
 from hdd_common import registry
 from hdd_common.cli import PLOT_SUFFIXES, check_output_path
 from hdd_common.cli import finite as _finite
-from hdd_common.scenario import DISTURBANCES, StepScenario
+from hdd_common.scenario import DISTURBANCES, MAX_AMPLITUDE_UM, StepScenario
+from hdd_common.stamps import check_ts_s
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """Add the scenario and output flags (``--amplitude`` ... ``--plot``) to ``p``."""
-    p.add_argument('--amplitude', type=_finite('--amplitude'), default=1.0, metavar='UM',
-                   help='step height of the demand in um, step at --step-time (default 1.0)')
+    p.add_argument('--amplitude', type=_finite('--amplitude', bound=MAX_AMPLITUDE_UM),
+                   default=1.0, metavar='UM',
+                   help='step height of the demand in um, step at --step-time (default 1.0; '
+                        f'|UM| <= {MAX_AMPLITUDE_UM:g})')
     p.add_argument('--disturbance', choices=DISTURBANCES, default='full',
                    help="plant disturbance: 'none' (f_V = 0, the paper's nominal), 'bias', "
                         "'friction' or 'full' (default)")
@@ -54,7 +57,7 @@ def check_outputs(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     check_output_path(p, '--plot', args.plot, suffixes=tuple(PLOT_SUFFIXES), image=True)
 
 
-def check_addon(p: argparse.ArgumentParser, name: str) -> None:
+def check_addon(p: argparse.ArgumentParser, name: str, ts_s: float | None = None) -> None:
     """``--nn NAME`` must name a registered add-on that builds: else one line (an unknown
     name lists the known ones; a broken plug-in gets the registry's line naming its
     package)."""
@@ -68,6 +71,10 @@ def check_addon(p: argparse.ArgumentParser, name: str) -> None:
             registry.build_compensator(cfg)
     except registry.RegistryError as exc:
         p.error(f'--nn {name}: {exc}')
+    # A configuration tuned for another sample period: the add-on node refuses it, so the
+    # in-process run does too.
+    if cfg is not None and ts_s is not None and cfg.ts_s not in (None, ts_s):
+        p.error(f'--nn {name} is tuned for --ts {cfg.ts_s!r}, not {ts_s!r}')
 
 
 def check_controller(p: argparse.ArgumentParser, kind: str) -> None:
@@ -87,13 +94,37 @@ def controller_from_args(args: argparse.Namespace, ts_s: float):
     return registry.controller(args.controller).build({'ts_s': ts_s})
 
 
-def scenario_from_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> StepScenario:
-    """Build the scenario, turning a validation error into a one-line usage error."""
+def check_samples(p: argparse.ArgumentParser, args: argparse.Namespace,
+                  max_samples: int | None) -> None:
+    """The run must be longer than the step by two samples (the step metrics need them),
+    and, in a process that holds every sample, at most ``max_samples`` long."""
+    try:
+        check_ts_s(args.ts)  # first: a sample period the run cannot have says so itself
+    except ValueError as exc:
+        p.error(str(exc))
+    n = round(args.duration / args.ts)
+    if max_samples is not None and n > max_samples:
+        p.error(f'duration_s={args.duration!r} gives {n:.3g} samples; an in-process run holds '
+                f'every sample in memory and is limited to {max_samples:,} (run_graph.py '
+                'streams its trace)')
+    k0 = round(args.step_time / args.ts)
+    if 0 <= k0 < n and n - k0 < 2:
+        p.error(f'--duration {args.duration!r} with --step-time {args.step_time!r} leaves '
+                f'{n - k0} sample(s) from the step on; the step metrics need at least 2')
+
+
+def scenario_from_args(p: argparse.ArgumentParser, args: argparse.Namespace, *,
+                       max_samples: int | None = None) -> StepScenario:
+    """Build the scenario, turning a validation error into a one-line usage error.
+
+    ``max_samples``: the limit of a run held in memory (``simulate.py``).
+    """
     if args.substeps is not None and args.substeps < 1:
         p.error(f'--substeps must be at least 1, got {args.substeps}')
     check_outputs(p, args)
-    check_addon(p, args.nn)
+    check_addon(p, args.nn, args.ts)
     check_controller(p, args.controller)
+    check_samples(p, args, max_samples)
     try:
         return StepScenario(amplitude_um=args.amplitude, disturbance=args.disturbance,
                             nn=args.nn, duration_s=args.duration, ts_s=args.ts,

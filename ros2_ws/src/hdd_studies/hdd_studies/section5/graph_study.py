@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from hdd_bag import bag as hbag
+from hdd_common import pairing
 from hdd_common.scenario import StepScenario
 from hdd_studies.analysis import bag_metrics, plot_bags
 from hdd_studies.plots import TRANSIENT_MS, case_of
@@ -109,7 +110,7 @@ def bag_runner(run_graph: Callable[[StepScenario, Path], object], bag_dir: str |
 
 def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
                  recorder_timeout_s: float | None = None, run_id: str | None = None,
-                 **graph_kw):
+                 run_token: str | None = None, namespace: str = '', **graph_kw):
     """Run one scenario through the ROS graph with the recorder writing ``bag_path``.
 
     The plant waits for the recorder (``wait_for_recorder``), so the bag holds every sample.
@@ -131,6 +132,11 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
         The recorder's own give-up time (default the node's, 30 s).
     run_id : str, optional
         The run's id (default a fresh one), given to every node and the recorder.
+    run_token : str, optional
+        The run token that pairs every node and the recorder (default a fresh one;
+        :mod:`hdd_common.pairing`).
+    namespace : str
+        The namespace of the whole graph, recorder included ('' : the root).
     **graph_kw
         Passed to :func:`hdd_bringup.graph.run_scenario` (``timeout_s``, ``log_dir``, ...).
 
@@ -150,10 +156,11 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
 
     path = hbag.check_new_bag_path(bag_path)
     run_id = run_id or new_run_id()
+    token = pairing.new_token() if run_token is None else run_token
     rec = recorder_command(path, scenario, nn_config, run_id=run_id,
-                           timeout_s=recorder_timeout_s)
+                           timeout_s=recorder_timeout_s, run_token=token, namespace=namespace)
     return run_scenario(scenario, extra=[('recorder', rec)], wait_for_recorder=True,
-                        run_id=run_id, **graph_kw)
+                        run_id=run_id, run_token=token, namespace=namespace, **graph_kw)
 
 
 def graph_bag_runner(bag_dir: str | Path, **graph_kw):
