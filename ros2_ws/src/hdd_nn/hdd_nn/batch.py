@@ -1,6 +1,16 @@
-"""Batched twin of the RBF add-on: many runs (one configuration each) as one numpy state, in the
-order of :class:`hdd_nn.rbf.RbfCompensator`, so run i equals it to rounding
-(``tests/test_spinstand_engine.py``). Used by :func:`hdd_studies.spinstand.engine.run_batch`."""
+"""Batched twins of the add-ons: many runs (one configuration each) as one numpy state, in the
+order of the scalar objects, so run i equals them to rounding (``tests/test_spinstand_engine.py``,
+``tests/test_baselines.py``). Used by :func:`hdd_studies.spinstand.engine.run_batch`.
+
+=======================================  ===================================================
+batched                                  scalar
+=======================================  ===================================================
+:class:`BatchRbf`                        :class:`hdd_nn.rbf.RbfCompensator`
+:class:`BatchLeakyIntegrator`            :class:`hdd_nn.baselines.LeakyIntegrator`
+:class:`BatchDob`                        :class:`hdd_nn.baselines.DobCompensator`
+:class:`BatchMixed`                      several of the above over disjoint rows of one batch
+=======================================  ===================================================
+"""
 
 from __future__ import annotations
 
@@ -8,9 +18,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hdd_common.batching import shared_or_array
+from hdd_controller.batch import BatchPid, BatchSos
+from hdd_controller.linear import PidController, SosController
+from hdd_controller.registry import build_controller
+from hdd_nn.baselines import DobConfig, LeakyIntegratorConfig, delay_taps
 from hdd_nn.rbf import RbfConfig
 
-__all__ = ['BatchRbf']
+__all__ = ['BatchDob', 'BatchLeakyIntegrator', 'BatchMixed', 'BatchRbf']
 
 
 class _RbfGroup:
@@ -101,3 +116,190 @@ class BatchRbf:
         self._y_prev = y_um
         self._primed = True
         return -f_hat, f_hat
+
+
+class BatchLeakyIntegrator:
+    """Vectorised :class:`~hdd_nn.baselines.LeakyIntegrator`, one configuration (or none) per
+    run: ``f_hat(k+1) = (1 - sigma) f_hat(k) + g e(k)``, ``u_NL(k) = -f_hat(k)``.
+
+    Parameters
+    ----------
+    configs : sequence of LeakyIntegratorConfig or None, length n_runs
+        None: no add-on in that run (g = 0, f_hat stays 0).
+    """
+
+    n_nodes = 1
+
+    def __init__(self, configs: Sequence[LeakyIntegratorConfig | None]) -> None:
+        configs = list(configs)
+        self.n_runs = len(configs)
+        self._g = shared_or_array([0.0 if c is None else c.gain_v_per_um for c in configs])
+        self._decay = shared_or_array([1.0 if c is None else 1.0 - c.sigma for c in configs])
+        self.reset()
+
+    def reset(self) -> None:
+        """f_hat(0) = 0 for every run."""
+        self._f = np.zeros(self.n_runs)
+        self._f_out = self._f
+
+    @property
+    def w_out(self) -> np.ndarray:
+        """f_hat(k) that produced the last u_NL(k), shape (n_runs, 1), V."""
+        return self._f_out[:, None]
+
+    def update(self, y_um: np.ndarray, d_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u_NL(k), f_hat(k)) of every run, V."""
+        f = self._f
+        f_new = self._decay * f + self._g * (y_um - d_um)
+        self._f_out = f
+        self._f = f_new
+        return -f, f
+
+
+class _DobGroup:
+    """The runs of a :class:`BatchDob` that share controller kind, ts, Q order, tap count and
+    observed signal (per-run coefficients stay floats when shared)."""
+
+    def __init__(self, rows: list[int], configs: list[DobConfig]) -> None:
+        c0 = configs[0]
+        self.rows = np.array(rows, dtype=int)
+        self.n = c0.q_order
+        self.use_e = c0.observed == 'e'
+        ctrl = build_controller(c0.controller_kind, {'ts_s': c0.ts_s})
+        if isinstance(ctrl, PidController):
+            self.ctrl = BatchPid(ctrl, len(rows))
+        elif isinstance(ctrl, SosController):
+            self.ctrl = BatchSos(ctrl, len(rows))
+        else:  # pragma: no cover - every registered kind is one of the two
+            raise TypeError(f'no batched twin of {type(ctrl).__name__}')
+        self.kappa = shared_or_array([1.0 / (c.gain_um_s2_per_v * c.ts_s ** 2)
+                                      for c in configs])
+        poles = [c.pole for c in configs]
+        self.a = shared_or_array(poles)
+        self.b = shared_or_array([1.0 - a for a in poles])
+        taps = [delay_taps(c.delay_samples) for c in configs]
+        self.taps = [shared_or_array([float(t[j]) for t in taps]) for j in range(taps[0].size)]
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.rows.size
+        self.ctrl.reset()
+        self.x = [np.zeros(m) for _ in range(self.n)]
+        self.u = [np.zeros(m) for _ in self.taps]
+        self.v1 = np.zeros(m)
+        self.v2 = np.zeros(m)
+
+
+class BatchDob:
+    """Vectorised :class:`~hdd_nn.baselines.DobCompensator`, one configuration (or none) per
+    run, each with its batched controller copy (:mod:`hdd_controller.batch`).
+
+    Runs are grouped by (controller kind, ts, Q order, number of delay taps, observed signal);
+    a run without add-on is in no group (u_NL = f_hat = 0). ``w_out`` holds the Q stages of
+    the last update, padded with zeros to the largest order.
+
+    Parameters
+    ----------
+    configs : sequence of DobConfig or None, length n_runs
+    """
+
+    def __init__(self, configs: Sequence[DobConfig | None]) -> None:
+        configs = list(configs)
+        self.n_runs = len(configs)
+        self.n_nodes = max([c.q_order for c in configs if c is not None], default=1)
+        by_key: dict[tuple, list[int]] = {}
+        for i, c in enumerate(configs):
+            if c is not None:
+                key = (c.controller_kind, c.ts_s, c.q_order,
+                       delay_taps(c.delay_samples).size, c.observed)
+                by_key.setdefault(key, []).append(i)
+        self._groups = [_DobGroup(rows, [configs[i] for i in rows])
+                        for rows in by_key.values()]
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero state and controller copies; v(-1) = v(-2) := v(0) at the next update."""
+        for g in self._groups:
+            g.reset()
+        self._primed = False
+
+    @property
+    def w_out(self) -> np.ndarray:
+        """Q stages [x_1(k) .. x_n(k)] of the last update, padded, shape (n_runs, n_nodes)."""
+        out = np.zeros((self.n_runs, self.n_nodes))
+        for g in self._groups:
+            out[g.rows, :g.n] = np.stack(g.x, axis=1)
+        return out
+
+    def update(self, y_um: np.ndarray, d_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u_NL(k), f_hat(k)) of every run, V."""
+        f_hat = np.zeros(self.n_runs)
+        for g in self._groups:
+            y, d = y_um[g.rows], d_um[g.rows]
+            v = y - d if g.use_e else y
+            v1, v2 = (g.v1, g.v2) if self._primed else (v, v)
+            r = ((v - v1) - (v1 - v2)) * g.kappa
+            for tap, u in zip(g.taps, g.u, strict=True):
+                r = r - tap * u
+            x = []
+            prev = r
+            for xi in g.x:
+                prev = g.a * xi + g.b * prev
+                x.append(prev)
+            u_l = g.ctrl.update(y, d)
+            g.x = x
+            g.u = [u_l - prev, *g.u[:-1]]
+            g.v2, g.v1 = v1, v
+            f_hat[g.rows] = prev
+        self._primed = True
+        return -f_hat, f_hat
+
+
+class BatchMixed:
+    """Several batched add-ons over disjoint rows of one batch (runs of different kinds in
+    one engine call); rows in no part have no add-on.
+
+    Parameters
+    ----------
+    n_runs : int
+        Runs of the batch.
+    parts : sequence of (rows, batched add-on)
+        ``rows``: the batch rows (length = the part's ``n_runs``) the part serves, in its
+        order.
+    """
+
+    def __init__(self, n_runs: int, parts) -> None:
+        self.n_runs = int(n_runs)
+        self._parts = [(np.asarray(rows, dtype=int), part) for rows, part in parts]
+        seen = np.concatenate([r for r, _ in self._parts]) if self._parts else np.zeros(0, int)
+        if seen.size != np.unique(seen).size or (seen.size and not (
+                0 <= seen.min() and seen.max() < self.n_runs)):
+            raise ValueError(f'parts must serve disjoint rows in 0..{self.n_runs - 1}')
+        for rows, part in self._parts:
+            if part.n_runs != rows.size:
+                raise ValueError(f'a part of {part.n_runs} runs given {rows.size} rows')
+        self.n_nodes = max([p.n_nodes for _, p in self._parts], default=1)
+
+    def reset(self) -> None:
+        """Reset every part."""
+        for _, part in self._parts:
+            part.reset()
+
+    @property
+    def w_out(self) -> np.ndarray:
+        """Every part's ``w_out`` in its rows, padded, shape (n_runs, n_nodes)."""
+        out = np.zeros((self.n_runs, self.n_nodes))
+        for rows, part in self._parts:
+            w = part.w_out
+            out[rows, :w.shape[1]] = w
+        return out
+
+    def update(self, y_um: np.ndarray, d_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u_NL(k), f_hat(k)) of every run, V."""
+        u_nl = np.zeros(self.n_runs)
+        f_hat = np.zeros(self.n_runs)
+        for rows, part in self._parts:
+            u, f = part.update(y_um[rows], d_um[rows])
+            u_nl[rows] = u
+            f_hat[rows] = f
+        return u_nl, f_hat

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdd_nn.baselines import rbf_small_signal_gain
 from hdd_nn.rbf import RbfConfig
 from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.measure import controller_state_space
@@ -153,7 +154,8 @@ def law_sign(config: RbfConfig) -> float:
 
 
 def addon_gain(config: RbfConfig, gamma_scale: float = 1.0) -> float:
-    """Small-signal gain g = sum_i Gamma_ii s_i(0, 0)^2 of the add-on, V/um per sample.
+    """Small-signal gain g = sum_i Gamma_ii s_i(0, 0)^2 of the add-on, V/um per sample
+    (:func:`hdd_nn.baselines.rbf_small_signal_gain`, times ``gamma_scale``).
 
     Parameters
     ----------
@@ -162,9 +164,7 @@ def addon_gain(config: RbfConfig, gamma_scale: float = 1.0) -> float:
     gamma_scale : float
         Factor applied to every Gamma_ii.
     """
-    s0 = np.exp(-np.square(config.centers_y_um) / np.square(config.widths_y_um)
-                - np.square(config.centers_dy_um) / np.square(config.widths_dy_um))
-    return float(gamma_scale * np.sum(np.asarray(config.gamma) * s0 * s0))
+    return float(gamma_scale * rbf_small_signal_gain(config))
 
 
 def with_addon(loop: ClosedLoop, gain: float, sigma: float, sign: float = 1.0) -> np.ndarray:
