@@ -95,7 +95,8 @@ def build_parser() -> OneLineParser:
                    help=f'base seed of all disturbance realisations (default {d.seed})')
     p.add_argument('--pivot-scaling', choices=PIVOT_SCALINGS, default=d.pivot_scaling,
                    help="how Peng's bias and friction carry over to the spin-stand actuator: "
-                        "'torque' (same accelerations, default) or 'volt' (same f_V in volts)")
+                        "'torque' (same accelerations) or 'volt' (same f_V in volts; "
+                        f"default {d.pivot_scaling})")
     p.add_argument('--quick', action='store_true',
                    help='smoke test: ' + ', '.join(f'{k}={v}' for k, v in QUICK.items())
                         + ' (overrides those flags)')

@@ -70,6 +70,7 @@ __all__ = [
     'SPINSTAND_GAIN_UM_S2_PER_V',
     'SPINSTAND_SECTIONS',
     'SPINSTAND_TS_S',
+    'STUDY_PIVOT_SCALING',
     'TRACK_BIAS_UM_S2',
     'TRACK_PITCH_UM',
     'WINDAGE_PSD_UM2_S4_PER_HZ',
@@ -81,6 +82,7 @@ __all__ = [
     'flex_matrix',
     'peng_law',
     'pivot_interval',
+    'pivot_linearisation',
     'zoh_frequency_response',
     'zoh_model',
 ]
@@ -147,6 +149,21 @@ DRIFT_FREQUENCIES_HZ = (0.5, 1.1, 2.3, 4.7)
 """Frequencies of the low-frequency torque drift (sum of sines, seeded phases), Hz."""
 DRIFT_RMS_UM_S2 = 0.1 * abs(TRACK_BIAS_UM_S2)
 """RMS of the torque drift (assumption: 10 % of the track bias), um/s^2."""
+
+# Peng's bias spring -0.02887 atan(0.5886 y_bar) V has the small-signal stiffness
+# 2.35e8 * 0.02887 * 0.5886 = 3.99e6 1/s^2 under 'torque' (a 318 Hz spring on this actuator),
+# 2.84e5 1/s^2 under 'volt' (85 Hz). The four calibrated numbers were fitted without it;
+# at 318 Hz it moves the stand's crossover to 1525 Hz and its -3 dB error-rejection bandwidth
+# from 772 Hz to 878 Hz (measured 880 Hz, paper 713.6 Hz) and lowers the measured peak to
+# 13.4 dB, and it puts nonlinear variation of the actuator's response up to several hundred Hz
+# where the paper's Fig. 6 shows it below 100 Hz. At 85 Hz the calibration holds (1464.8 Hz,
+# 33.1 deg, 4.70 dB; measured peak 13.6 dB, bandwidth 781 Hz). docs/spinstand.md.
+STUDY_PIVOT_SCALING = 'volt'
+"""Bias/friction scaling of the studies (:class:`hdd_studies.spinstand.study.StudyConfig`):
+'volt', the one under which the calibrated stand keeps its calibration and Fig. 6's
+low-frequency nonlinearity. :class:`SpinStandParams` and :class:`SpinStandScenario` keep
+'torque' as their default for single runs and the graph (the batched and step-by-step loops
+share it)."""
 
 def _real(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -260,12 +277,29 @@ def pivot_interval(law: PivotLaw, state: list, u: float, ku: float, n: int, h: f
 # --------------------------------------------------------------------------------------------
 
 
+def pivot_linearisation(law: PivotLaw) -> tuple[float, float]:
+    """Small-signal pivot of Peng's law at the track centre: (stiffness 1/s^2, damping 1/s).
+
+    ``ydd_bar = K u - k y_bar - c yd_bar`` for small y_bar while sliding: k = -kb cb, the
+    slope of the bias spring -kb atan(cb y_bar) at 0 (its natural frequency sqrt(k) / 2 pi),
+    and c the viscous coefficient. The Coulomb and stick terms have no small-signal
+    linearisation and are left out.
+    """
+    return (-law.kb_um_s2 * law.cb_per_um if law.bias else 0.0,
+            law.cd_per_s if law.friction else 0.0)
+
+
 def zoh_model(gain_um_s2_per_v: float, sections: tuple[Section, ...], delay_s: float,
-              ts_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+              ts_s: float, stiffness_per_s2: float = 0.0,
+              damping_per_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
     """Exact sampled model of u -> y for the linear plant K/s^2 G_r(s) e^{-s tau}, ZOH on u.
 
     ``x(k+1) = phi x(k) + g0 u(k) + g1 u(k-1)``, ``y(k) = c x(k)`` with x = [y_bar, yd_bar,
-    G_r states] (0 <= tau < ts: u(k-1) acts on [t_k, t_k + tau), u(k) on the rest).
+    G_r states] (0 <= tau < ts: u(k-1) acts on [t_k, t_k + tau), u(k) on the rest). With
+    ``stiffness_per_s2`` k or ``damping_per_s`` c the rigid body is K/(s^2 + c s + k) instead
+    (:func:`pivot_linearisation`: the plant with its small-signal bias spring and viscous
+    friction).
 
     Returns
     -------
@@ -279,6 +313,8 @@ def zoh_model(gain_um_s2_per_v: float, sections: tuple[Section, ...], delay_s: f
     n = ar.shape[0] + 2
     a = np.zeros((n, n))
     a[0, 1] = 1.0
+    a[1, 0] = -float(stiffness_per_s2)
+    a[1, 1] = -float(damping_per_s)
     a[2:, 2:] = ar
     a[2:, 0] = br
     b = np.zeros(n)

@@ -35,7 +35,7 @@ from hdd_nn.rbf import (
     resolve_config,
     table1_config,
 )
-from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
+from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS, STUDY_PIVOT_SCALING
 from hdd_studies.spinstand.loops import LOOPS, batched_runs
 from hdd_studies.spinstand.measure import (
     DSA_LINES,
@@ -118,7 +118,9 @@ class StudyConfig:
         Base seed (every run's seed is derived from it).
     pivot_scaling : str
         Bias/friction scaling of the spin stand, 'torque' or 'volt'
-        (:func:`hdd_plant.spinstand.peng_law`).
+        (:func:`hdd_plant.spinstand.peng_law`); default
+        :data:`hdd_plant.spinstand.STUDY_PIVOT_SCALING` ('volt': with 'torque' Peng's bias
+        spring sits at 318 Hz and undoes the stand's calibration, docs/spinstand.md).
     sensitivity : bool
         Also run :func:`run_sensitivity` (the earlier, shorter look at the readings; off by
         default, the readings below replace it).
@@ -158,7 +160,7 @@ class StudyConfig:
     step_pre_s: float = 0.03
     step_post_s: float = 0.04
     seed: int = 0
-    pivot_scaling: str = 'torque'
+    pivot_scaling: str = STUDY_PIVOT_SCALING
     sensitivity: bool = False
     readings: tuple[str, ...] = (DEFAULT_READING, 'reciprocal', 'product', 'ldv')
     measurement: str = 'ldv'
