@@ -13,13 +13,17 @@ from hdd_plant import model
 from hdd_plant.spinstand import (
     NOISE_PSD_UM2_PER_HZ,
     RRO_AMPLITUDES_UM,
+    SPINSTAND_DELAY_S,
+    SPINSTAND_GAIN_UM_S2_PER_V,
     SPINSTAND_SECTIONS,
+    SPINSTAND_TS_S,
     WINDAGE_PSD_UM2_S4_PER_HZ,
     SpinDisk,
     SpinStandParams,
     SpinStandPlant,
     SpinStandScenario,
     peng_law,
+    pivot_linearisation,
     zoh_frequency_response,
     zoh_model,
 )
@@ -251,3 +255,27 @@ def test_scenario_validation_and_demand():
                dict(seed=-2), dict(nn='')):
         with pytest.raises(ValueError):
             SpinStandScenario(**kw)
+
+
+@pytest.mark.parametrize('scaling, ratio', [('torque', 1.0),
+                                            ('volt', SPINSTAND_GAIN_UM_S2_PER_V / 2.35e8)])
+def test_small_signal_spring_of_peng_bias(scaling, ratio):
+    """pivot_linearisation: the slope of Peng's printed bias -0.02887 atan(0.5886 y) at 0 (in
+    accelerations of the scaling) and the viscous 282.6 x 4.255e-9 x 2.35e8 1/s; zoh_model
+    with them has the DC gain K / k of K/(s^2 + c s + k) and without them is unchanged."""
+    law = peng_law('full', SPINSTAND_GAIN_UM_S2_PER_V, scaling)
+    k, c = pivot_linearisation(law)
+    assert k == pytest.approx(2.35e8 * 0.02887 * 0.5886 * ratio, rel=1e-3)
+    assert c == pytest.approx(282.6 * 4.255e-9 * 2.35e8 * ratio, rel=1e-3)
+    ts = SPINSTAND_TS_S
+    spring = zoh_model(SPINSTAND_GAIN_UM_S2_PER_V, SPINSTAND_SECTIONS, SPINSTAND_DELAY_S, ts,
+                       k, c)
+    p0 = zoh_frequency_response(spring, np.array([1e-6]), ts)[0]
+    assert p0.real == pytest.approx(SPINSTAND_GAIN_UM_S2_PER_V / k, rel=1e-6)
+    rigid = zoh_model(SPINSTAND_GAIN_UM_S2_PER_V, SPINSTAND_SECTIONS, SPINSTAND_DELAY_S, ts)
+    zero = zoh_model(SPINSTAND_GAIN_UM_S2_PER_V, SPINSTAND_SECTIONS, SPINSTAND_DELAY_S, ts,
+                     0.0, 0.0)
+    for a, b in zip(rigid, zero, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert pivot_linearisation(peng_law('none', SPINSTAND_GAIN_UM_S2_PER_V, scaling)) == \
+        (0.0, 0.0)
