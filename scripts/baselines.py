@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""The RBF add-on against baselines of the same low-frequency gain, on one loop.
+
+Puts the loop's RBF configurations (Section 5: 'paper-sim' and the s5-* sets; Section 6: the
+four Table 2 sets under every reading) beside the leaky integrator of the same small-signal
+gain, disturbance observers, and the add-ons at the gains that reach the paper's 15 and 20 dB
+at 10 Hz; measured on the batched engine as the Section 6 study measures, with the linearised
+prediction, the stability limit and Theorem 1's verdict beside each (docs/baselines.md).
+Writes OUT/baselines_<loop>.md and the figures; --json writes {"rows": [...],
+"gain_needed": [...]}.
+
+Usage::
+
+    python scripts/baselines.py --loop section6 --out results/baselines \\
+        --json results/baselines/section6.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
+from hdd_studies.baselines.report import json_summary, write_figures, write_report
+from hdd_studies.baselines.study import BaselineStudyConfig, run_baseline_study
+from hdd_studies.design.loops import LOOP_NAMES
+from hdd_studies.spinstand.study import Progress, StudyConfig
+
+QUICK = dict(n_freqs=12, refine=2)
+
+
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog='baselines.py', description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--loop', choices=LOOP_NAMES, required=True)
+    p.add_argument('--out', type=Path, default=Path('results/baselines'), metavar='DIR',
+                   help='output directory for baselines_<loop>.md and the PNGs (default '
+                        'results/baselines; created)')
+    p.add_argument('--json', type=Path, metavar='P',
+                   help='also write {"rows": [...], "gain_needed": [...]} as JSON')
+    p.add_argument('--quick', action='store_true',
+                   help='smoke test: ' + ', '.join(f'{k}={v}' for k, v in QUICK.items())
+                   + ' for the Section 6 sweep')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    args = p.parse_args(argv)
+    check_output_dir(p, '--out', args.out)
+    if args.json is not None and args.json.parent.resolve() != args.out.resolve():
+        check_output_path(p, '--json', args.json, suffixes=('.json',))  # (inside --out: below)
+    stand = StudyConfig(**QUICK) if args.quick else StudyConfig()
+    cfg = BaselineStudyConfig(loop=args.loop, stand=stand)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
+    check_output_path(p, '--json', args.json, suffixes=('.json',))
+    res = run_baseline_study(cfg, Progress(not args.quiet))
+    figures = write_figures(res, args.out)
+    how = 'scripts/baselines.py ' + ' '.join(shlex.quote(a) for a in (
+        argv if argv is not None else sys.argv[1:]))
+    report = write_report(res, args.out, figures, how)
+    if args.json is not None:
+        args.json.write_text(json.dumps(json_summary(res), indent=1) + '\n')
+    print(f'report: {report} ({res["meta"]["runtime_s"]:.1f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
