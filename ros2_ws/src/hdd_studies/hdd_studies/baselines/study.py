@@ -71,8 +71,10 @@ from hdd_studies.design.loops import build_loop
 from hdd_studies.spinstand.loops import LOOPS, batched_runs
 from hdd_studies.spinstand.measure import (
     bandwidth_3db,
+    dsa_spectrum,
     error_rejection_db,
     first_harmonic,
+    line_at,
     log_grid,
     peak,
     snap_frequency,
@@ -125,6 +127,9 @@ class BaselineStudyConfig:
         Theorem 1 by its LMI (True) or its frequency test only (False); None: the LMI for
         Section 5 (as ``scripts/certify.py`` does by default) and the frequency test for
         Section 6, whose 24-state LMIs take minutes (docs/certificate.md shows they agree).
+    spectrum_seeds : int
+        Realisations of the d = 0 runs behind ``fft_30hz_db`` (the analyser's line nearest
+        30 Hz at the study's first setting, ``stand.dsa[0]``).
     """
 
     loop: str = 'section6'
@@ -137,6 +142,7 @@ class BaselineStudyConfig:
     step_time_s: float = 1e-3
     dob_bandwidths_hz: tuple[float, ...] = (100.0, 300.0)
     lmi: bool | None = None
+    spectrum_seeds: int = 8
 
     def __post_init__(self) -> None:
         if self.loop not in LOOPS:
@@ -163,6 +169,9 @@ class BaselineStudyConfig:
                              f'{self.step_time_s!r}')
         if self.lmi is not None and not isinstance(self.lmi, bool):
             raise ValueError(f'lmi must be a bool or None, got {self.lmi!r}')
+        n = self.spectrum_seeds
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f'spectrum_seeds must be an integer >= 1, got {n!r}')
 
 
 @dataclass(frozen=True)
@@ -571,6 +580,9 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
         for j, f in enumerate(long_f):
             fs, nw, _ = snap_frequency(f, ts, n_window)
             lr.add(('er', i, fs, nw, f), e, stand.seed + j, f=fs, amp=amp)
+    for i, e in enumerate(ents):  # d = 0: the position error's spectrum
+        for j in range(cfg.spectrum_seeds):
+            lr.add(('pes', i, 0.0, 0, j), e, stand.seed + 100_000 + j)
     scans = []
     for item in needed:
         g = item['gain_v_per_um']
@@ -586,14 +598,23 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
     out = lr.run(loop, n_long, opts, prog, 'baselines: low frequencies + gain scans')
     er: dict[int, dict[float, float]] = {i: {} for i in range(len(ents))}
     scan_pts: dict[int, list] = {}
+    pes: dict[int, list] = {i: [] for i in range(len(ents))}
     e_all = out['y'] - out['d']
     for row, (kind, i, fs, nw, x) in enumerate(lr.tags):
+        if kind == 'pes':
+            pes[i].append(e_all[row, n_settle:])
+            continue
         mag = _phasor_mag(e_all[row], fs, ts, nw)
         if kind == 'er':
             er[i][fs] = mag
         else:
             scan_pts.setdefault(i, []).append((x, mag))
     del out, e_all
+    span, lines = stand.dsa[0]
+    fft30 = {}
+    for i, x in pes.items():  # the analyser's line nearest 30 Hz (the study's 'fft_30hz_db')
+        f_d, a_d = dsa_spectrum(np.array(x), ts, span, lines)
+        fft30[i] = 20.0 * math.log10(line_at(f_d, a_d, 30.0)[1])
     curves: dict = {'f_er': {}, 'er_db': {}, 'steps': {}}
     if loop == 'section6':
         _sweep(ents, er, lin, stand, plan, opts, prog)
@@ -618,7 +639,7 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
                  'steady_state_error_um': sm['steady_state_error_um']})
             curves['steps'][(*_key(ents[i]), a)] = (t - k_step * ts, out['y'][row])
         del out
-    rows = _rows(cfg, ents, er, step_rows, lin, curves, amp)
+    rows = _rows(cfg, ents, er, step_rows, lin, curves, amp, fft30)
     gain_needed = _gain_needed(cfg, needed, scans, scan_pts, rows, er, ents, lin, amp)
     meta = {'loop': loop, 'ts_s': ts, 'runtime_s': time.perf_counter() - t0,
             'pivot_scaling': stand.pivot_scaling, 'amplitude_um': amp,
@@ -694,7 +715,7 @@ def _theorem1(cfg: BaselineStudyConfig, lin: LinearisedLoop, e: Entry) -> dict:
 
 
 def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict,
-          lin: LinearisedLoop, curves: dict, amp: float) -> list[dict]:
+          lin: LinearisedLoop, curves: dict, amp: float, fft30: dict) -> list[dict]:
     """The JSON rows (docs/baselines.md lists the keys)."""
     ts = lin.ts_s
     f_pred = np.geomspace(1.0, 0.49 / ts, 6000)
@@ -719,7 +740,8 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
         g = lin.low_frequency_gain(e)
         sp, sp0 = s_pred[i], s_pred[ref]
         row = {
-            'loop': cfg.loop, 'compensator': e.kind, 'config': e.name, 'role': e.role,
+            'loop': cfg.loop, 'ts_s': ts, 'compensator': e.kind, 'config': e.name,
+            'role': e.role,
             'reading': e.reading, 'unit_um_per_unit': e.unit,
             'matched_to': getattr(e.config, 'matched_to', '') or None,
             'gain_ts': None if g is None else g / ts,
@@ -733,6 +755,7 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
             'er_30hz_improvement_db': m0['er_30hz_db'] - m['er_30hz_db'],
             'er_10hz_improvement_pred_db': _improvement(f_pred, sp0, sp, TARGET_HZ),
             'er_30hz_improvement_pred_db': _improvement(f_pred, sp0, sp, 30.0),
+            'fft_30hz_db': fft30[i], 'fft_30hz_improvement_db': fft30[ref] - fft30[i],
         }
         if cfg.loop == 'section6':
             pk_pred = 20.0 * math.log10(float(np.max(sp)))
