@@ -19,8 +19,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from hdd_common.registry import NO_ADDON
 
 __all__ = [
     'CONFIG_NAMES',
@@ -31,6 +34,7 @@ __all__ = [
     'NonFiniteError',
     'PAPER_SIM_GAMMA',
     'PAPER_SIM_TS_S',
+    'PER_NODE_FIELDS',
     'READINGS',
     'RbfCompensator',
     'RbfConfig',
@@ -73,6 +77,10 @@ def _float_tuple(name: str, values) -> tuple[float, ...]:
     return tuple(out)
 
 
+PER_NODE_FIELDS = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+"""The per-node fields of an :class:`RbfConfig`, one value per node each."""
+
+
 @dataclass(frozen=True)
 class RbfConfig:
     """Node set and adaptation parameters of the RBF compensator.
@@ -110,6 +118,9 @@ class RbfConfig:
         converted). A label; the loop reads the controller's input unit from it.
     """
 
+    kind: ClassVar[str] = 'rbf'
+    """The add-on kind (registry name, :mod:`hdd_nn.parts`)."""
+
     centers_y_um: tuple[float, ...]
     centers_dy_um: tuple[float, ...]
     widths_y_um: tuple[float, ...]
@@ -123,7 +134,7 @@ class RbfConfig:
     input_unit: str = 'um'
 
     def __post_init__(self) -> None:
-        per_node = ('centers_y_um', 'centers_dy_um', 'widths_y_um', 'widths_dy_um', 'gamma')
+        per_node = PER_NODE_FIELDS
         for field in per_node:
             object.__setattr__(self, field, _float_tuple(field, getattr(self, field)))
         lengths = {field: len(getattr(self, field)) for field in per_node}
@@ -455,7 +466,7 @@ CONFIG_NAMES: tuple[str, ...] = ('paper-sim', *TABLE2_NODE_SETS, *S5_CONFIGS)
 """Names accepted by :func:`named_config`: the one registry of NN configurations that every
 node, script, study and the recorder resolve names in."""
 
-NO_NN = ('off', 'linear')
+NO_NN = NO_ADDON
 """Names that mean "no add-on" (a scenario's ``nn='off'``, the studies' 'linear' loop)."""
 
 
