@@ -4,10 +4,11 @@
 Puts the loop's RBF configurations (Section 5: 'paper-sim' and the s5-* sets; Section 6: the
 four Table 2 sets under every reading) beside the leaky integrator of the same small-signal
 gain, disturbance observers, and the add-ons at the gains that reach the paper's 15 and 20 dB
-at 10 Hz; measured on the batched engine as the Section 6 study measures, with the linearised
-prediction, the stability limit and Theorem 1's verdict beside each (docs/baselines.md).
-Writes OUT/baselines_<loop>.md and the figures; --json writes {"rows": [...],
-"gain_needed": [...]}.
+at 10 Hz, every add-on resolved through the registry (hdd_common.registry; --nn adds any
+registered one). Measured on the batched engine as the Section 6 study measures, with the
+linearised prediction, the stability limit and Theorem 1's verdict beside each
+(docs/baselines.md). Writes OUT/baselines_<loop>.md and the figures; --json writes
+{"rows": [...], "gain_needed": [...]}.
 
 Usage::
 
@@ -19,14 +20,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
 
+from hdd_common import registry
 from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_studies.baselines.report import json_summary, write_figures, write_report
 from hdd_studies.baselines.study import BaselineStudyConfig, run_baseline_study
 from hdd_studies.design.loops import LOOP_NAMES
+from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.study import Progress, StudyConfig
 
 QUICK = dict(n_freqs=12, refine=2)
@@ -41,6 +45,10 @@ def build_parser() -> OneLineParser:
                         'results/baselines; created)')
     p.add_argument('--json', type=Path, metavar='P',
                    help='also write {"rows": [...], "gain_needed": [...]} as JSON')
+    p.add_argument('--nn', default='', metavar='LIST',
+                   help='further add-ons by registered name, comma-separated (kinds or named '
+                        'configurations of hdd_servo.compensators, scripts/parts.py lists '
+                        'them), measured beside the others')
     p.add_argument('--quick', action='store_true',
                    help='smoke test: ' + ', '.join(f'{k}={v}' for k, v in QUICK.items())
                    + ' for the Section 6 sweep')
@@ -55,7 +63,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json, suffixes=('.json',))  # (inside --out: below)
     stand = StudyConfig(**QUICK) if args.quick else StudyConfig()
-    cfg = BaselineStudyConfig(loop=args.loop, stand=stand)
+    extra = tuple(x for x in args.nn.split(',') if x)
+    for name in extra:  # every name resolves through the registry, or one line
+        try:
+            c = registry.resolve_config(name)
+        except ValueError as exc:
+            p.error(f'--nn: {exc}')
+        if c is None:
+            p.error(f'--nn {name!r}: means no add-on; the linear loop is always in the study')
+        ts = getattr(c, 'ts_s', None)
+        if ts is not None and not math.isclose(ts, LOOPS[args.loop].ts_s, rel_tol=1e-9):
+            p.error(f'--nn {name!r}: tuned for ts_s={ts!r}, the {args.loop} loop runs at '
+                    f'{LOOPS[args.loop].ts_s!r}')
+    cfg = BaselineStudyConfig(loop=args.loop, stand=stand, extra=extra)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

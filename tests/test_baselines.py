@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from hdd_common import registry
 from hdd_common.protocols import Compensator
 from hdd_common.scenario import StepScenario
 from hdd_controller.registry import build_controller
@@ -21,7 +22,7 @@ from hdd_nn.baselines import (
     dob_state_space,
     rbf_small_signal_gain,
 )
-from hdd_nn.batch import BatchDob, BatchLeakyIntegrator, BatchMixed, BatchRbf
+from hdd_nn.batch import BatchLeakyIntegrator
 from hdd_nn.rbf import CONFIG_NAMES, NonFiniteError, RbfCompensator, named_config
 from hdd_plant.model import GAIN_UM_S2_PER_V
 from hdd_plant.spinstand import (
@@ -294,14 +295,8 @@ LI6 = LeakyIntegratorConfig.matched('table2-nodes235')
 
 
 def _twin(cfgs):
-    parts, kinds = [], {}
-    for i, c in enumerate(cfgs):
-        if c is not None:
-            kinds.setdefault(type(c), []).append(i)
-    batch_of = {LeakyIntegratorConfig: BatchLeakyIntegrator, DobConfig: BatchDob}
-    for t, rows in kinds.items():
-        parts.append((rows, batch_of.get(t, BatchRbf)([cfgs[i] for i in rows])))
-    return BatchMixed(len(cfgs), parts)
+    """The batched twin of runs of several kinds, as the studies build it."""
+    return registry.batch_compensators(cfgs)
 
 
 def _scalar(cfg):
@@ -357,9 +352,20 @@ def test_batched_twins_over_section6_sines():
     assert np.max(np.abs(out['u_nn'][:3])) > 1e-3  # the add-ons acted
 
 
-def test_batch_mixed_refuses_overlapping_rows():
-    li = BatchLeakyIntegrator([LI6])
-    with pytest.raises(ValueError, match='disjoint rows in 0..1'):
-        BatchMixed(2, [([0], li), ([0], BatchLeakyIntegrator([LI6]))])
-    with pytest.raises(ValueError, match='a part of 1 runs given 2 rows'):
-        BatchMixed(2, [([0, 1], li)])
+@pytest.mark.parametrize('name, cls', [('li-table2-nodes235', LeakyIntegrator),
+                                       ('li-paper-sim', LeakyIntegrator),
+                                       ('dob-section5', DobCompensator),
+                                       ('dob-section6', DobCompensator)])
+def test_registered_parts(name, cls):
+    """Both baselines are registry parts: named configurations, the node's parameters (the
+    configuration's fields), the object and its batched twin."""
+    cfg = registry.resolve_config(name)
+    part = registry.compensator_for(cfg)
+    assert part.name == type(cfg).kind and part.problems() == []
+    assert isinstance(registry.build_compensator(cfg), cls)
+    values = {p.name: getattr(cfg, p.name) for p in part.params}
+    assert part.from_values(values, name=cfg.name, ts_s=cfg.ts_s) == cfg
+    assert part.from_dict(registry.config_dict(cfg)) == cfg
+    assert part.batch([cfg, None]).n_runs == 2
+    if isinstance(cfg, LeakyIntegratorConfig):
+        assert cfg == LeakyIntegratorConfig.matched(cfg.matched_to, name=name)

@@ -141,8 +141,8 @@ def test_entries_pair_every_rbf_with_its_integrator(lin):
 @pytest.fixture(scope='module')
 def section5_result():
     cfg = BaselineStudyConfig(loop='section5', steps_um=(0.5,), targets_db=(15.0,),
-                              gain_scan=(0.9, 1.1), dob_bandwidths_hz=(200.0,), lmi=False,
-                              stand=StudyConfig())
+                              gain_scan=(0.9, 1.1), dob_bandwidths_hz=(300.0,), lmi=False,
+                              stand=StudyConfig(), extra=('dob-section5',))
     return run_baseline_study(cfg)
 
 
@@ -172,6 +172,11 @@ def test_section5_rows_and_gain_needed(section5_result):
             assert r['er_10hz_improvement_db'] == pytest.approx(
                 r['er_10hz_improvement_pred_db'], abs=0.5)
             assert r['theorem1_certified'] is not None
+    # the registered observer by name runs as the study's own of the same parameters
+    by = {r['config']: r for r in rows}
+    assert by['dob-section5']['role'] == 'registered add-on'
+    for k in ('er_10hz_db', 'er_30hz_db', 'fft_30hz_db', 'settling_ms'):
+        assert by['dob-section5'][k] == by['dob-y-300hz'][k]
     (g,) = section5_result['gain_needed']
     assert g['target_db'] == 15.0 and len(g['scan']) == 2
     lo, hi = (s['improvement_db'] for s in g['scan'])
@@ -186,6 +191,10 @@ def test_section5_rows_and_gain_needed(section5_result):
     (['--loop', 'section5', '--json', '@TMP@/x.txt'], 'must end in .json'),
     (['--loop', 'section5', '--out', '@FILE@'], 'is a file, not a directory'),
     ([], 'the following arguments are required: --loop'),
+    (['--loop', 'section5', '--nn', 'nine'], "--nn: unknown add-on 'nine': must be one of"),
+    (['--loop', 'section5', '--nn', 'li-table2-node5'],
+     "--nn 'li-table2-node5': tuned for ts_s=3.0303030303030302e-05, the section5 loop runs"),
+    (['--loop', 'section6', '--nn', 'off'], "--nn 'off': means no add-on"),
 ])
 def test_script_refuses_bad_input_in_one_line(argv, needle, tmp_path):
     plain = tmp_path / 'plain.txt'

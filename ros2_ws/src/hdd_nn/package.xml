@@ -9,6 +9,7 @@
 
   <exec_depend>hdd_common</exec_depend>
   <exec_depend>hdd_controller</exec_depend>
+  <exec_depend>hdd_plant</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

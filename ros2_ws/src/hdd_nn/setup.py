@@ -29,6 +29,8 @@ setup(
         # The registry's parts (hdd_common.registry): this package's are plug-ins like any other.
         'hdd_servo.compensators': [
             'rbf = hdd_nn.parts:RBF',
+            'leaky-integrator = hdd_nn.parts:LEAKY_INTEGRATOR',
+            'dob = hdd_nn.parts:DOB',
         ],
     },
 )

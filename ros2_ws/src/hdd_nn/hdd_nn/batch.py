@@ -8,8 +8,9 @@ batched                                  scalar
 :class:`BatchRbf`                        :class:`hdd_nn.rbf.RbfCompensator`
 :class:`BatchLeakyIntegrator`            :class:`hdd_nn.baselines.LeakyIntegrator`
 :class:`BatchDob`                        :class:`hdd_nn.baselines.DobCompensator`
-:class:`BatchMixed`                      several of the above over disjoint rows of one batch
 =======================================  ===================================================
+
+Runs of several kinds in one batch: :func:`hdd_common.registry.batch_compensators`.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from hdd_controller.registry import build_controller
 from hdd_nn.baselines import DobConfig, LeakyIntegratorConfig, delay_taps
 from hdd_nn.rbf import RbfConfig
 
-__all__ = ['BatchDob', 'BatchLeakyIntegrator', 'BatchMixed', 'BatchRbf']
+__all__ = ['BatchDob', 'BatchLeakyIntegrator', 'BatchRbf']
 
 
 class _RbfGroup:
@@ -254,52 +255,3 @@ class BatchDob:
         self._primed = True
         return -f_hat, f_hat
 
-
-class BatchMixed:
-    """Several batched add-ons over disjoint rows of one batch (runs of different kinds in
-    one engine call); rows in no part have no add-on.
-
-    Parameters
-    ----------
-    n_runs : int
-        Runs of the batch.
-    parts : sequence of (rows, batched add-on)
-        ``rows``: the batch rows (length = the part's ``n_runs``) the part serves, in its
-        order.
-    """
-
-    def __init__(self, n_runs: int, parts) -> None:
-        self.n_runs = int(n_runs)
-        self._parts = [(np.asarray(rows, dtype=int), part) for rows, part in parts]
-        seen = np.concatenate([r for r, _ in self._parts]) if self._parts else np.zeros(0, int)
-        if seen.size != np.unique(seen).size or (seen.size and not (
-                0 <= seen.min() and seen.max() < self.n_runs)):
-            raise ValueError(f'parts must serve disjoint rows in 0..{self.n_runs - 1}')
-        for rows, part in self._parts:
-            if part.n_runs != rows.size:
-                raise ValueError(f'a part of {part.n_runs} runs given {rows.size} rows')
-        self.n_nodes = max([p.n_nodes for _, p in self._parts], default=1)
-
-    def reset(self) -> None:
-        """Reset every part."""
-        for _, part in self._parts:
-            part.reset()
-
-    @property
-    def w_out(self) -> np.ndarray:
-        """Every part's ``w_out`` in its rows, padded, shape (n_runs, n_nodes)."""
-        out = np.zeros((self.n_runs, self.n_nodes))
-        for rows, part in self._parts:
-            w = part.w_out
-            out[rows, :w.shape[1]] = w
-        return out
-
-    def update(self, y_um: np.ndarray, d_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(u_NL(k), f_hat(k)) of every run, V."""
-        u_nl = np.zeros(self.n_runs)
-        f_hat = np.zeros(self.n_runs)
-        for rows, part in self._parts:
-            u, f = part.update(y_um[rows], d_um[rows])
-            u_nl[rows] = u
-            f_hat[rows] = f
-        return u_nl, f_hat

@@ -105,7 +105,7 @@ def _er_figure(result: dict, out: Path) -> str:
 def _prediction_figure(result: dict, out: Path) -> str:
     """Measured against linearised improvement at 10 and 30 Hz, every row."""
     loop = result['meta']['loop']
-    rows = [r for r in result['rows'] if r['compensator'] != 'linear']
+    rows = [r for r in result['rows'] if r['compensator'] != 'linear' and r['linearised']]
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.2))
     markers = {'rbf': 'o', 'leaky-integrator': 's', 'dob': '^'}
     for ax, hz in zip(axes, (10, 30), strict=True):

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
+from hdd_common import registry
 from hdd_common.metrics import step_metrics
 from hdd_nn.baselines import (
     DobConfig,
@@ -45,7 +46,6 @@ from hdd_nn.baselines import (
     dob_state_space,
     rbf_small_signal_gain,
 )
-from hdd_nn.batch import BatchDob, BatchLeakyIntegrator, BatchMixed, BatchRbf
 from hdd_nn.rbf import (
     DEFAULT_READING,
     INPUT_UNITS,
@@ -53,7 +53,6 @@ from hdd_nn.rbf import (
     S5_CONFIGS,
     TABLE2_NODE_SETS,
     RbfConfig,
-    named_config,
     table1_config,
 )
 from hdd_plant.flex import GR_SECTIONS
@@ -87,8 +86,8 @@ from hdd_studies.spinstand.study import (
     loop_options,
 )
 
-__all__ = ['BaselineStudyConfig', 'Entry', 'LinearisedLoop', 'PAPER_TARGETS_DB', 'addon_batch',
-           'entries', 'row_key', 'run_baseline_study']
+__all__ = ['BaselineStudyConfig', 'Entry', 'LinearisedLoop', 'PAPER_TARGETS_DB', 'entries',
+           'row_key', 'run_baseline_study']
 
 PAPER_TARGETS_DB = (15.0, 20.0)
 """Section 6's printed improvements of the error rejection at 10 Hz (Table 4: nodes 2,3,5
@@ -130,6 +129,11 @@ class BaselineStudyConfig:
     spectrum_seeds : int
         Realisations of the d = 0 runs behind ``fft_30hz_db`` (the analyser's line nearest
         30 Hz at the study's first setting, ``stand.dsa[0]``).
+    extra : tuple of str
+        Further add-ons by registered name (:func:`hdd_common.registry.resolve_config`: a
+        kind or a named configuration, ``scripts/parts.py`` lists them) measured beside the
+        others; a kind the linearised loop does not know gets no prediction, limit or
+        certificate.
     """
 
     loop: str = 'section6'
@@ -143,6 +147,7 @@ class BaselineStudyConfig:
     dob_bandwidths_hz: tuple[float, ...] = (100.0, 300.0)
     lmi: bool | None = None
     spectrum_seeds: int = 8
+    extra: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.loop not in LOOPS:
@@ -172,6 +177,10 @@ class BaselineStudyConfig:
         n = self.spectrum_seeds
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f'spectrum_seeds must be an integer >= 1, got {n!r}')
+        ex = tuple(self.extra)
+        if any(not isinstance(x, str) or not x for x in ex):
+            raise ValueError(f'extra must be add-on names, got {ex!r}')
+        object.__setattr__(self, 'extra', ex)
 
 
 @dataclass(frozen=True)
@@ -262,8 +271,9 @@ class LinearisedLoop:
         """C(e^{j w Ts}) (u_L = -C e), V/um."""
         return self._ctrl.frequency_response(np.atleast_1d(f_hz))
 
-    def sensitivity(self, entry: Entry, f_hz: np.ndarray) -> np.ndarray:
-        """e/d of the loop with the entry's add-on (linearised), complex, shape (k,)."""
+    def sensitivity(self, entry: Entry, f_hz: np.ndarray) -> np.ndarray | None:
+        """e/d of the loop with the entry's add-on (linearised), complex, shape (k,); None
+        for a kind without a linear model here (a registered add-on of another package)."""
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
         p, c = self.plant(f), self.controller(f)
         z = np.exp(2j * math.pi * f * self.ts_s)
@@ -277,6 +287,8 @@ class LinearisedLoop:
             if entry.config.observed == 'y':
                 return (1.0 - p * n_v) / (1.0 - p * n_v + p * c * (1.0 + n_u))
             return 1.0 / (1.0 + p * ((1.0 + n_u) * c - n_v))
+        if entry.kind not in LINEAR_KINDS:
+            return None
         g, sigma = self.low_frequency_gain(entry), _sigma(entry)
         return 1.0 / (1.0 + p * (c + g / (z - 1.0 + sigma)))
 
@@ -292,6 +304,8 @@ class LinearisedLoop:
             return rbf_small_signal_gain(entry.config) * entry.unit
         if entry.kind == 'leaky-integrator':
             return entry.config.gain_v_per_um * entry.unit
+        if entry.kind != 'dob':
+            return None
         if not math.isfinite(self.controller_dc_v_per_um):
             return None  # the PID integrates: the observer adds a second integrator
         return entry.config.low_frequency_gain_v_per_um(self.controller_dc_v_per_um)
@@ -361,6 +375,10 @@ class LinearisedLoop:
         return math.exp(brentq(excess, lo, hi, xtol=1e-10))
 
 
+LINEAR_KINDS = ('linear', 'rbf', 'leaky-integrator', 'dob')
+"""Kinds with a small-signal model in :class:`LinearisedLoop`."""
+
+
 def _sigma(entry: Entry) -> float:
     return entry.config.sigma
 
@@ -386,10 +404,22 @@ def _scaled_rbf(cfg: RbfConfig, gain_v_per_um: float, name: str) -> RbfConfig:
 
 
 def _rbf_sets(loop: str, readings: tuple[str, ...]) -> list[tuple[RbfConfig, str | None]]:
+    """The loop's RBF configurations: by registered name where they have one (Section 5, the
+    default reading of Section 6), from Table 1 under the other readings."""
     if loop == 'section6':
-        return [(table1_config(nodes, name=name, reading=r), r)
+        return [(registry.resolve_config(name) if r == DEFAULT_READING
+                 else table1_config(nodes, name=name, reading=r), r)
                 for r in readings for name, nodes in TABLE2_NODE_SETS.items()]
-    return [(named_config(n), None) for n in ('paper-sim', *S5_CONFIGS)]
+    return [(registry.resolve_config(n), None) for n in ('paper-sim', *S5_CONFIGS)]
+
+
+def _matched(rbf: RbfConfig, reading: str | None) -> LeakyIntegratorConfig:
+    """The integrator matched to ``rbf``: the registered ``li-NAME`` where it exists."""
+    name = f'li-{rbf.name}'
+    if reading in (None, DEFAULT_READING) and registry.config_owner(name) == \
+            LeakyIntegratorConfig.kind:
+        return registry.resolve_config(name)
+    return LeakyIntegratorConfig.matched(rbf)
 
 
 def entries(cfg: BaselineStudyConfig, lin: LinearisedLoop) -> tuple[list[Entry], list[dict]]:
@@ -416,33 +446,40 @@ def entries(cfg: BaselineStudyConfig, lin: LinearisedLoop) -> tuple[list[Entry],
     for rbf, r in _rbf_sets(loop, cfg.readings):
         unit = units.get(r, 1.0)
         out.append(Entry(rbf.name, 'rbf', rbf, unit, r, 'paper configuration'))
-        li = LeakyIntegratorConfig.matched(rbf)
+        li = _matched(rbf, r)
         key = (li.gain_v_per_um, li.sigma, unit)
         if key in seen:  # the same integrator under another reading: run it once
             continue
         seen[key] = li.name
         out.append(Entry(li.name, li.kind, li, unit, r, f'matched to {rbf.name}'
                          + (f' ({r})' if r else '')))
-    dob_fields = dict(gain_um_s2_per_v=lin.gain, ts_s=ts, delay_samples=lin.delay_samples,
-                      controller_kind=lin.controller_kind)
+    # the registered observer of the loop ('dob-section5', 'dob-section6'), varied
+    dob0 = registry.resolve_config(f'dob-{loop}')
+    dob_fields = {f.name: getattr(dob0, f.name) for f in dataclasses.fields(dob0)
+                  if f.name not in ('bandwidth_hz', 'observed', 'name')}
     if loop == 'section6':
-        ref = table1_config(TABLE2_NODE_SETS['table2-nodes235'], name='table2-nodes235',
-                            reading=DEFAULT_READING)
-        g_ref = rbf_small_signal_gain(ref)
-        for obs in ('y', 'e'):
-            d = DobConfig.at_gain(g_ref, lin.controller_dc_v_per_um, observed=obs,
-                                  name=f'dob-{obs}-matched', **dob_fields)
-            out.append(Entry(d.name, d.kind, d, role=f'gain matched to {ref.name} '
+        rbf_ref = registry.resolve_config('table2-nodes235')
+        for obs in ('y', 'e'):  # dob-section6 sits at the gain of (2,3,5)
+            d = dataclasses.replace(dob0, observed=obs, name=f'dob-{obs}-matched')
+            out.append(Entry(d.name, d.kind, d, role=f'gain matched to {rbf_ref.name} '
                              f'({DEFAULT_READING})'))
-        sigma, rbf_ref = ref.sigma, ref
     else:
         for fb in cfg.dob_bandwidths_hz:
             for obs in ('y', 'e'):
-                d = DobConfig(bandwidth_hz=fb, observed=obs, name=f'dob-{obs}-{fb:g}hz',
-                              **dob_fields)
+                d = dataclasses.replace(dob0, bandwidth_hz=fb, observed=obs,
+                                        name=f'dob-{obs}-{fb:g}hz')
                 out.append(Entry(d.name, d.kind, d, role=f'bandwidth {fb:g} Hz'))
-        rbf_ref = named_config('paper-sim')
-        sigma = rbf_ref.sigma
+        rbf_ref = registry.resolve_config('paper-sim')
+    sigma = rbf_ref.sigma
+    for name in cfg.extra:
+        c = registry.resolve_config(name)
+        if c is None or (getattr(c, 'ts_s', None) is not None
+                         and not math.isclose(c.ts_s, ts, rel_tol=1e-9)):
+            raise ValueError(f'extra add-on {name!r}: '
+                             + ('no add-on' if c is None else f'its ts_s {c.ts_s!r} is not the '
+                                f'{loop} loop\'s {ts!r}'))
+        kind = registry.compensator_for(c).name
+        out.append(Entry(getattr(c, 'name', '') or name, kind, c, role='registered add-on'))
     needed = []
     for target in cfg.targets_db:
         g = lin.gain_for_improvement(target, sigma)
@@ -474,20 +511,6 @@ def entries(cfg: BaselineStudyConfig, lin: LinearisedLoop) -> tuple[list[Entry],
 # --------------------------------------------------------------------------------------------
 # Runs
 # --------------------------------------------------------------------------------------------
-
-_BATCH_OF = {RbfConfig: BatchRbf, LeakyIntegratorConfig: BatchLeakyIntegrator,
-             DobConfig: BatchDob}
-
-
-def addon_batch(configs: list) -> BatchMixed:
-    """One batched add-on for runs of any kinds (None: no add-on), :class:`BatchMixed`."""
-    rows: dict[type, list[int]] = {}
-    for i, c in enumerate(configs):
-        if c is not None:
-            rows.setdefault(type(c), []).append(i)
-    return BatchMixed(len(configs), [(r, _BATCH_OF[t]([configs[i] for i in r]))
-                                     for t, r in rows.items()])
-
 
 class _Runs:
     """Runs of one length: (tag, entry, seed, demand) gathered, advanced in one engine call."""
@@ -525,9 +548,9 @@ class _Runs:
         dem = self.demand(n_steps, ts)
         units = [e.unit for e in self.entries]
         prog.start(f'{loop}: {label} ({len(self.seeds)} runs)')
-        out = batched_runs(loop, [None] * len(self.seeds), self.seeds, dem, record=('y',),
-                           progress=prog, nn_batch=addon_batch([e.config for e in
-                                                                self.entries]),
+        # add-ons of every kind through the registry (hdd_common.registry.batch_compensators)
+        out = batched_runs(loop, [e.config for e in self.entries], self.seeds, dem,
+                           record=('y',), progress=prog,
                            **({**opts, 'sensor_um_per_unit': units}
                               if loop == 'section6' else opts))
         return {'y': out['y'], 'd': dem}
@@ -720,7 +743,10 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
     ts = lin.ts_s
     f_pred = np.geomspace(1.0, 0.49 / ts, 6000)
     lin_of = {e.unit: i for i, e in enumerate(ents) if e.kind == 'linear'}
-    s_pred = {i: np.abs(lin.sensitivity(e, f_pred)) for i, e in enumerate(ents)}
+    s_pred = {}
+    for i, e in enumerate(ents):
+        sv = lin.sensitivity(e, f_pred)
+        s_pred[i] = None if sv is None else np.abs(sv)
     rows = []
     meas: dict[int, dict] = {}
     for i, e in enumerate(ents):
@@ -755,17 +781,18 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
             'er_30hz_improvement_db': m0['er_30hz_db'] - m['er_30hz_db'],
             'er_10hz_improvement_pred_db': _improvement(f_pred, sp0, sp, TARGET_HZ),
             'er_30hz_improvement_pred_db': _improvement(f_pred, sp0, sp, 30.0),
+            'linearised': sp is not None,
             'fft_30hz_db': fft30[i], 'fft_30hz_improvement_db': fft30[ref] - fft30[i],
         }
         if cfg.loop == 'section6':
-            pk_pred = 20.0 * math.log10(float(np.max(sp)))
-            pk0_pred = 20.0 * math.log10(float(np.max(sp0)))
             row.update({
                 'er_peak_db': m['er_peak_db'], 'er_peak_hz': m['er_peak_hz'],
                 'peak_change_db': m['er_peak_db'] - m0['er_peak_db'],
                 'bandwidth_hz': m['bandwidth_hz'],
-                'peak_change_pred_db': pk_pred - pk0_pred,
-                'bandwidth_pred_hz': bandwidth_3db(f_pred, 20.0 * np.log10(sp)),
+                'peak_change_pred_db': None if sp is None else 20.0 * math.log10(
+                    float(np.max(sp)) / float(np.max(sp0))),
+                'bandwidth_pred_hz': None if sp is None else bandwidth_3db(
+                    f_pred, 20.0 * np.log10(sp)),
             })
         else:
             st = step_rows[i]
@@ -777,7 +804,10 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
     return rows
 
 
-def _improvement(f: np.ndarray, s0: np.ndarray, s: np.ndarray, f0: float) -> float:
+def _improvement(f: np.ndarray, s0: np.ndarray, s: np.ndarray | None,
+                 f0: float) -> float | None:
+    if s is None:
+        return None
     i = int(np.argmin(np.abs(f - f0)))
     return float(20.0 * math.log10(s0[i] / s[i]))
 
@@ -786,7 +816,7 @@ def _limits(lin: LinearisedLoop, e: Entry) -> dict:
     """Linearised stability limit of the entry's gain (``stability_limit_gain_ts``) and the
     margin (limit over own gain); a DOB's limit is its largest stable bandwidth."""
     ts = lin.ts_s
-    if e.kind == 'linear':
+    if e.kind not in LINEAR_KINDS[1:]:
         return {'stability_limit_gain_ts': None, 'stability_margin': None,
                 'stability_limit_dob_bandwidth_hz': None}
     if e.kind == 'dob':
