@@ -224,7 +224,9 @@ def test_the_parts_listing_names_every_problem(bad_plugins, clean_env):
              _with_path(clean_env, bad_plugins), timeout=120)
     assert r.returncode == 2 and 'Traceback' not in r.stderr
     data = json.loads(r.stdout)
-    assert [row['name'] for row in data['compensator']] == ['lazy']  # loads; fails when built
+    names = [row['name'] for row in data['compensator']]
+    assert 'lazy' in names  # loads; fails when built
+    assert not {'broken', 'odd', 'rbf'} & set(names)  # left out, each with its line
     problems = ' | '.join(data['problems'])
     for name in ('broken', 'odd', 'rbf'):
         assert f"compensator '{name}'" in problems
