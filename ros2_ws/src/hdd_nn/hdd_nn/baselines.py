@@ -181,39 +181,10 @@ class LeakyIntegratorConfig:
                    matched_to=cfg.name)
 
 
-class LeakyIntegrator:
-    """u_NL(k) = -f_hat(k), f_hat(k+1) = (1 - sigma) f_hat(k) + g (y(k) - d(k)).
+class _Baseline:
+    """What both baselines share: the sample counter and the input check of ``update``."""
 
-    The RBF add-on's small-signal form (one 'node' of constant basis 1 and gain g), in the
-    sign of its law 'descent'. f_hat(k) is the value that produced u_NL(k), as w(k) is for
-    the RBF; it starts at 0.
-
-    Parameters
-    ----------
-    config : LeakyIntegratorConfig
-    """
-
-    n_nodes = 1
-
-    def __init__(self, config: LeakyIntegratorConfig) -> None:
-        if not isinstance(config, LeakyIntegratorConfig):
-            raise TypeError(f'config must be a LeakyIntegratorConfig, got '
-                            f'{type(config).__name__}')
-        self.config = config
-        self._g = config.gain_v_per_um
-        self._decay = 1.0 - config.sigma
-        self.reset()
-
-    def reset(self) -> None:
-        """f_hat(0) = 0."""
-        self._f = 0.0
-        self._f_out = 0.0
-        self._k = 0
-
-    @property
-    def weights_v(self) -> np.ndarray:
-        """[f_hat(k)] that produced the last output, shape (1,), V (a copy)."""
-        return np.array([self._f_out])
+    _label = ''
 
     @property
     def k(self) -> int:
@@ -236,11 +207,50 @@ class LeakyIntegrator:
         Raises
         ------
         NonFiniteError
-            A non-finite input or f_hat(k+1) (state left unchanged).
+            A non-finite input, estimate or updated state (the state is left unchanged).
         """
         if not (math.isfinite(y_um) and math.isfinite(d_um)):
-            raise NonFiniteError(f'leaky integrator sample {self._k}: non-finite input '
+            raise NonFiniteError(f'{self._label} sample {self._k}: non-finite input '
                                  f'y_um={y_um!r}, d_um={d_um!r}')
+        return self._update(y_um, d_um)
+
+
+class LeakyIntegrator(_Baseline):
+    """u_NL(k) = -f_hat(k), f_hat(k+1) = (1 - sigma) f_hat(k) + g (y(k) - d(k)).
+
+    The RBF add-on's small-signal form (one 'node' of constant basis 1 and gain g), in the
+    sign of its law 'descent'. f_hat(k) is the value that produced u_NL(k), as w(k) is for
+    the RBF; it starts at 0.
+
+    Parameters
+    ----------
+    config : LeakyIntegratorConfig
+    """
+
+    n_nodes = 1
+    _label = 'leaky integrator'
+
+    def __init__(self, config: LeakyIntegratorConfig) -> None:
+        if not isinstance(config, LeakyIntegratorConfig):
+            raise TypeError(f'config must be a LeakyIntegratorConfig, got '
+                            f'{type(config).__name__}')
+        self.config = config
+        self._g = config.gain_v_per_um
+        self._decay = 1.0 - config.sigma
+        self.reset()
+
+    def reset(self) -> None:
+        """f_hat(0) = 0."""
+        self._f = 0.0
+        self._f_out = 0.0
+        self._k = 0
+
+    @property
+    def weights_v(self) -> np.ndarray:
+        """[f_hat(k)] that produced the last output, shape (1,), V (a copy)."""
+        return np.array([self._f_out])
+
+    def _update(self, y_um: float, d_um: float) -> tuple[float, float]:
         f = self._f
         f_new = self._decay * f + self._g * (y_um - d_um)
         if not math.isfinite(f_new):
@@ -438,7 +448,7 @@ def dob_state_space(config: DobConfig) -> tuple[np.ndarray, ...]:
     return m[:, :ns], m[:, ns:], -f_hat[:ns], -f_hat[ns:]
 
 
-class DobCompensator:
+class DobCompensator(_Baseline):
     """Discrete disturbance observer of the matched input disturbance, u_NL(k) = -f_hat(k).
 
     With the nominal plant split as ``P_n(z) = P_m(z) D(z)``, ``P_m = K Ts^2 / (1 - z^-1)^2``
@@ -476,6 +486,8 @@ class DobCompensator:
     overflow of u_L + u_NL with both finite would leave the copy one sample ahead.
     """
 
+    _label = 'DOB'
+
     def __init__(self, config: DobConfig, controller: Controller | None = None) -> None:
         if not isinstance(config, DobConfig):
             raise TypeError(f'config must be a DobConfig, got {type(config).__name__}')
@@ -505,32 +517,7 @@ class DobCompensator:
         """Q stages [x_1(k), ..., x_n(k)] of the last call, shape (n_nodes,), V (a copy)."""
         return np.array(self._x, dtype=float)
 
-    @property
-    def k(self) -> int:
-        """Number of updates since the last reset."""
-        return self._k
-
-    def update(self, y_um: float, d_um: float) -> tuple[float, float]:
-        """Advance one sample.
-
-        Parameters
-        ----------
-        y_um, d_um : float
-            y(k) and d(k), um.
-
-        Returns
-        -------
-        u_nl_v, f_hat_v : float
-            -f_hat(k) and f_hat(k), V.
-
-        Raises
-        ------
-        NonFiniteError
-            A non-finite input, estimate or u_L (state left unchanged).
-        """
-        if not (math.isfinite(y_um) and math.isfinite(d_um)):
-            raise NonFiniteError(f'DOB sample {self._k}: non-finite input y_um={y_um!r}, '
-                                 f'd_um={d_um!r}')
+    def _update(self, y_um: float, d_um: float) -> tuple[float, float]:
         v = y_um - d_um if self._use_e else y_um
         v1, v2 = (self._v1, self._v2) if self._primed else (v, v)
         r = ((v - v1) - (v1 - v2)) * self._kappa

@@ -52,6 +52,14 @@ def _colours(rows: list[dict]) -> dict[str, str]:
     return out
 
 
+def _save(fig, out: Path, name: str) -> str:
+    """Lay out, write ``out/name`` (PNG, the legends outside included) and close."""
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=120, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
 def _legend(ax) -> None:
     ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
 
@@ -95,11 +103,7 @@ def _er_figure(result: dict, out: Path) -> str:
     axes[-1].set_xlabel('frequency (Hz)')
     fig.suptitle('Section 6 loop: describing-function error rejection, 200 nm sine '
                  '(-3 dB line grey)', fontsize=10)
-    fig.tight_layout()
-    name = 'baselines_er_section6.png'
-    fig.savefig(out / name, dpi=120, bbox_inches='tight')
-    plt.close(fig)
-    return name
+    return _save(fig, out, 'baselines_er_section6.png')
 
 
 def _prediction_figure(result: dict, out: Path) -> str:
@@ -126,11 +130,7 @@ def _prediction_figure(result: dict, out: Path) -> str:
     _legend(axes[-1])
     fig.suptitle(f'{_LOOP_TITLE[loop]}: improvement of the error rejection over the linear '
                  'loop, describing function against |1 + PC| / |1 + P(C + N)|', fontsize=10)
-    fig.tight_layout()
-    name = f'baselines_prediction_{loop}.png'
-    fig.savefig(out / name, dpi=120, bbox_inches='tight')
-    plt.close(fig)
-    return name
+    return _save(fig, out, f'baselines_prediction_{loop}.png')
 
 
 def _steps_figure(result: dict, out: Path) -> str:
@@ -163,11 +163,7 @@ def _steps_figure(result: dict, out: Path) -> str:
     fig.suptitle('Section 5 loop: steps with the full f_V (grey: the 2 % settling band; '
                  'dashed: the integrator of the same gain; DOB observing y dotted, e '
                  'dash-dotted)', fontsize=10)
-    fig.tight_layout()
-    name = 'baselines_steps_section5.png'
-    fig.savefig(out / name, dpi=120, bbox_inches='tight')
-    plt.close(fig)
-    return name
+    return _save(fig, out, 'baselines_steps_section5.png')
 
 
 def max_bw(rows: list[dict]) -> str:
