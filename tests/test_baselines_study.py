@@ -31,9 +31,10 @@ from hdd_studies.spinstand.study import StudyConfig
 SCRIPT = [sys.executable, str(REPO / 'scripts' / 'baselines.py')]
 
 
-@pytest.fixture(scope='module', params=['section5', 'section6'])
+@pytest.fixture(scope='module', params=['section5', 'section6', 'section6-ldv'])
 def lin(request):
-    return LinearisedLoop(request.param, 'volt')
+    loop, _, ldv = request.param.partition('-')
+    return LinearisedLoop(loop, 'volt', 2.0 if ldv else 1.0)
 
 
 def _dob(lin: LinearisedLoop, observed: str, fb: float = 150.0) -> DobConfig:
@@ -44,6 +45,9 @@ def _dob(lin: LinearisedLoop, observed: str, fb: float = 150.0) -> DobConfig:
 
 def _entries(lin: LinearisedLoop) -> list[Entry]:
     li = LeakyIntegratorConfig(gain_v_per_um=400.0 * lin.ts_s, sigma=4.0 * lin.ts_s)
+    if lin.unit != 1.0:  # the 'ldv' loop: the integrator in its units; no observer there
+        return [Entry('linear', 'linear', None, unit=lin.unit),
+                Entry('li', li.kind, li, unit=lin.unit)] * 2
     return [Entry('linear', 'linear', None), Entry('li', li.kind, li),
             Entry('dob-y', 'dob', _dob(lin, 'y')), Entry('dob-e', 'dob', _dob(lin, 'e'))]
 
@@ -53,7 +57,8 @@ def _linear_run(lin: LinearisedLoop, entry: Entry, f_hz: float, amp: float = 0.2
     controller and the entry's add-on object, from a simulated sine, first harmonic."""
     ts = lin.ts_s
     phi, g0, g1, c = lin._model
-    ctrl = build_controller(lin.controller_kind, {'ts_s': ts})
+    ctrl = lin.spec.controller(lin.unit) if lin.unit != 1.0 else build_controller(
+        lin.controller_kind, {'ts_s': ts})
     add = None if entry.config is None else (
         LeakyIntegrator(entry.config) if entry.kind == 'leaky-integrator'
         else DobCompensator(entry.config))
@@ -83,9 +88,11 @@ def test_sensitivity_is_the_simulated_linear_loop(lin, i):
         assert abs(s_run) == pytest.approx(abs(s_lin), rel=1e-5)
 
 
-def test_dob_closed_loop_is_the_loop_with_the_object(lin):
-    """The observer's closed-loop matrix: an initial state decays as the object's run does
-    (same eigenvalues: the spectral radius below one iff the simulated loop is stable)."""
+@pytest.mark.parametrize('loop', ['section5', 'section6'])
+def test_dob_closed_loop_and_its_limit(loop):
+    """The observer's closed loop: stable at 150 Hz, its limit above that, and just above a
+    finite limit unstable (the observers run in the um loops only)."""
+    lin = LinearisedLoop(loop, 'volt')
     cfg = _dob(lin, 'y', 150.0)
     a = lin.dob_closed_loop(cfg)
     rho = float(np.max(np.abs(np.linalg.eigvals(a))))
@@ -95,6 +102,33 @@ def test_dob_closed_loop_is_the_loop_with_the_object(lin):
     if lim < 0.49 / lin.ts_s:  # a finite limit: just above it the loop is unstable
         above = dataclasses.replace(cfg, bandwidth_hz=1.01 * lim)
         assert np.max(np.abs(np.linalg.eigvals(lin.dob_closed_loop(above)))) >= 1.0
+
+
+@pytest.mark.parametrize('observed', ['y', 'e'])
+@pytest.mark.parametrize('loop', ['section5', 'section6'])
+def test_dob_closed_loop_is_the_loop_with_the_objects(loop, observed):
+    """y after a matched input impulse: the closed-loop matrix with the observer against the
+    loop's linear plant run with the controller and DobCompensator objects."""
+    lin = LinearisedLoop(loop, 'volt')
+    cfg = _dob(lin, observed, 150.0)
+    a = lin.dob_closed_loop(cfg)
+    n = lin.closed.n_states
+    x = np.zeros(a.shape[0])
+    x[:n] = lin.closed.b  # f(0) = 1 V entered where u does
+    y_ss = [0.0]
+    for _ in range(399):
+        y_ss.append(float(lin.closed.c @ x[:n]))
+        x = a @ x
+    phi, g0, g1, c = lin.spec.plant_model()
+    ctrl, obs = lin.spec.controller(), DobCompensator(cfg)
+    xp, u_prev, y_run = np.zeros(phi.shape[0]), 0.0, []
+    for k in range(400):
+        y = float(c @ xp)
+        u = ctrl.update(y, 0.0) + obs.update(y, 0.0)[0] + (1.0 if k == 0 else 0.0)
+        xp = phi @ xp + g0 * u + g1 * u_prev
+        u_prev = u
+        y_run.append(y)
+    np.testing.assert_allclose(y_ss, y_run, rtol=0, atol=1e-9 * np.max(np.abs(y_run)))
 
 
 @pytest.mark.parametrize('target', [6.0, 15.0])

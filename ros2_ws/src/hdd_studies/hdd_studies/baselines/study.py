@@ -228,16 +228,21 @@ class LinearisedLoop:
     loop : str
     pivot_scaling : str
         Scaling of Peng's law on the spin stand ('torque' or 'volt').
+    unit : float
+        um per unit of the controller input (Section 6; 2: the 'ldv' readings' loop, whose
+        plant gain, and under 'volt' its spring, are doubled and its controller halved).
     """
 
-    def __init__(self, loop: str, pivot_scaling: str) -> None:
+    def __init__(self, loop: str, pivot_scaling: str, unit: float = 1.0) -> None:
         self.loop = loop
+        self.unit = float(unit)
+        self.pivot_scaling = pivot_scaling
         self.spec = LOOPS[loop]
         self.ts_s = self.spec.ts_s
         if loop == 'section6':
             self.gain = SPINSTAND_GAIN_UM_S2_PER_V
             self.delay_samples = SPINSTAND_DELAY_S / self.ts_s
-            law = peng_law('full', self.gain, pivot_scaling)
+            law = peng_law('full', self.gain * self.unit, pivot_scaling)
             sections = SPINSTAND_SECTIONS
             self.controller_kind = 'section6'
         else:
@@ -247,15 +252,16 @@ class LinearisedLoop:
             sections = GR_SECTIONS
             self.controller_kind = 'pid'
         self.stiffness_per_s2, self.damping_per_s = pivot_linearisation(law)
-        self._model = zoh_model(self.gain, sections, self.delay_samples * self.ts_s,
-                                self.ts_s, self.stiffness_per_s2, self.damping_per_s)
-        self._ctrl = self.spec.controller()
-        self.closed = build_loop(loop)
-        ac, bc, cc, dc = self._ctrl.state_space()
+        self._model = zoh_model(self.gain * self.unit, sections,
+                                self.delay_samples * self.ts_s, self.ts_s,
+                                self.stiffness_per_s2, self.damping_per_s)
+        self._ctrl = self.spec.controller(self.unit)
+        self.closed = build_loop(loop)  # the um loop: stability of g * unit (as b_g scales)
+        ac, bc, cc, dc = self.spec.controller().state_space()
         # C(1): infinite for a controller with a pole at z = 1 (the PID's integrator)
         integrating = bool(np.any(np.abs(np.linalg.eigvals(np.atleast_2d(ac)) - 1.0) < 1e-9))
         self.controller_dc_v_per_um = math.inf if integrating else float(
-            abs(self._ctrl.frequency_response(np.array([0.0]))[0]))
+            abs(self.spec.controller().frequency_response(np.array([0.0]))[0]))
         # u_L = -(cc xc + dc y) as a row over the closed loop's states [plant, delay, ctrl].
         row = -dc * self.closed.c
         row[self.closed.n_plant:] -= np.asarray(cc, dtype=float).ravel()
@@ -289,7 +295,8 @@ class LinearisedLoop:
             return 1.0 / (1.0 + p * ((1.0 + n_u) * c - n_v))
         if entry.kind not in LINEAR_KINDS:
             return None
-        g, sigma = self.low_frequency_gain(entry), _sigma(entry)
+        # the entry's g per um of this loop's input (low_frequency_gain: of the um loop)
+        g, sigma = self.low_frequency_gain(entry) / self.unit, _sigma(entry)
         return 1.0 / (1.0 + p * (c + g / (z - 1.0 + sigma)))
 
     def low_frequency_gain(self, entry: Entry) -> float | None:
@@ -743,9 +750,11 @@ def _rows(cfg: BaselineStudyConfig, ents: list[Entry], er: dict, step_rows: dict
     ts = lin.ts_s
     f_pred = np.geomspace(1.0, 0.49 / ts, 6000)
     lin_of = {e.unit: i for i, e in enumerate(ents) if e.kind == 'linear'}
+    by_unit = {u: lin if u == lin.unit else LinearisedLoop(lin.loop, lin.pivot_scaling, u)
+               for u in lin_of}
     s_pred = {}
     for i, e in enumerate(ents):
-        sv = lin.sensitivity(e, f_pred)
+        sv = by_unit[e.unit].sensitivity(e, f_pred)
         s_pred[i] = None if sv is None else np.abs(sv)
     rows = []
     meas: dict[int, dict] = {}
