@@ -301,8 +301,9 @@ READING_NOTES = {
         '(node 5 < (1,4,5) < (2,3,5) < all nine), which is the paper\'s "reduced for '
         'increasing number l", and the node sets differ only through their total gain. '
         'It does not reach the paper\'s size: no set gets 15 dB at 10 Hz, the 30 Hz line '
-        'improves by a few dB at 8 Hz lines (20 dB in the paper), and the weights settle in '
-        'about 8-21 ms, not 1-3 ms. The resonant peak moves by hundredths of a dB at '
+        'improves by a few dB at 8 Hz lines (20 dB in the paper), and the weights settle '
+        'several times slower than the paper\'s 1-3 ms (measured below). The resonant peak '
+        'moves by hundredths of a dB at '
         '200 nm (the paper: -1.1 to +1.6 dB); at 500 nm the larger sets lower it by some '
         'tenths of a dB (describing-function test).'),
     'reciprocal': (
