@@ -302,7 +302,7 @@ READING_NOTES = {
         'increasing number l", and the node sets differ only through their total gain. '
         'It does not reach the paper\'s size: no set gets 15 dB at 10 Hz, the 30 Hz line '
         'improves by a few dB at 8 Hz lines (20 dB in the paper), and the weights settle '
-        'several times slower than the paper\'s 1-3 ms (measured below). The resonant peak '
+        'slower than the paper\'s 1-3 ms (measured below). The resonant peak '
         'moves by hundredths of a dB at '
         '200 nm (the paper: -1.1 to +1.6 dB); at 500 nm the larger sets lower it by some '
         'tenths of a dB (describing-function test).'),
