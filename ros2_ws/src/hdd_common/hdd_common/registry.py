@@ -194,6 +194,9 @@ class PlantPart(Part):
         How a recorded run is analysed (``hdd_studies.analysis``): ``'step'`` (step metrics of
         the demand's ``amplitude_um`` at ``step_time_s``) or ``'spinstand'`` (the spin-stand
         measurements: position-error spectra and, for a sine demand, error rejection).
+    nominal : mapping, optional
+        The nominal rigid-body model a designer or an observer starts from: ``gain_um_s2_per_v``
+        (K of K/s^2), ``delay_s`` (input delay) and ``ts_s`` (its sample period).
     """
 
     KIND: ClassVar[str] = 'plant'
@@ -204,6 +207,7 @@ class PlantPart(Part):
     label: str = ''
     controller: str = ''
     analysis: str = 'step'
+    nominal: Mapping[str, float] | None = None
 
     def problems(self) -> list[str]:
         out = super().problems()
@@ -258,13 +262,19 @@ class PlantPart(Part):
 @dataclass(frozen=True)
 class ControllerPart(Part):
     """A linear controller: ``factory(values) -> Controller``, values by parameter name
-    (``ts_s`` always among them; missing ones take the parameters' defaults).
+    (``ts_s`` always among them; missing ones take the parameters' defaults), and optionally
+    its batched twin (``batch``).
 
     Its product may also have ``sos`` (second-order sections, rows ``[b0 b1 b2 1 a1 a2]``) or
     ``transfer_function()``; the description then announces C(z).
     """
 
     KIND: ClassVar[str] = 'controller'
+
+    batch: Callable[[Any, int], Any] | None = None
+    """``batch(controller, n_runs)``: the batched twin of a controller object over runs, for
+    the batched engine and for add-ons that keep a copy of the loop's controller (None:
+    none)."""
 
     def build(self, values: Mapping[str, Any] | None = None) -> Any:
         """The controller of ``values`` (see the class docstring).

@@ -38,6 +38,16 @@ def _section6(v: Mapping[str, Any]) -> SosController:
     return section6_controller(v.get('ts_s', SECTION6_TS_S))
 
 
+def _batch_pid(ctrl: PidController, n_runs: int):
+    from hdd_controller.batch import BatchPid
+    return BatchPid(ctrl, n_runs)
+
+
+def _batch_sos(ctrl: SosController, n_runs: int):
+    from hdd_controller.batch import BatchSos
+    return BatchSos(ctrl, n_runs)
+
+
 PID = ControllerPart(
     name='pid',
     description='the PID (13) of Section 5 (Peng et al., 2005), its three branches',
@@ -50,9 +60,9 @@ PID = ControllerPart(
                   unit='V/(um s)'),
         ParamSpec('n_filter', _PID.n_filter, 'PID derivative filter parameter N (> 0)'),
     ),
-    factory=_pid)
+    factory=_pid, batch=_batch_pid)
 
 SECTION6 = ControllerPart(
     name='section6',
     description='the 10th-order controller of Section 6, fixed z-domain coefficients',
-    factory=_section6)
+    factory=_section6, batch=_batch_sos)

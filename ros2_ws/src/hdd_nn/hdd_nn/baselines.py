@@ -30,8 +30,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from hdd_common import registry
 from hdd_common.protocols import Controller
-from hdd_controller.registry import CONTROLLERS, build_controller
 from hdd_nn.rbf import NonFiniteError, RbfConfig, named_config
 
 __all__ = [
@@ -307,7 +307,7 @@ class DobConfig:
         Nominal input delay of the plant, samples (0 <= delay < 16; the spin stand's
         4.93 us at 33 kHz is 0.163).
     controller_kind : str
-        The loop's linear controller, a kind of :data:`hdd_controller.registry.CONTROLLERS`
+        The loop's linear controller, a registered controller kind
         ('pid': Section 5's PID (13); 'section6': the 10th-order controller), built with this
         ``ts_s``: the observer's copy of u_L.
     observed : str
@@ -341,8 +341,9 @@ class DobConfig:
         object.__setattr__(self, 'delay_samples', _real(
             'delay_samples', self.delay_samples, low=0.0, low_open=False,
             high=_MAX_DELAY_SAMPLES))
-        if self.controller_kind not in CONTROLLERS:
-            raise ValueError(f'controller_kind must be one of {", ".join(CONTROLLERS)}, '
+        kinds = registry.controllers()
+        if self.controller_kind not in kinds:
+            raise ValueError(f'controller_kind must be one of {", ".join(kinds)}, '
                              f'got {self.controller_kind!r}')
         if self.observed not in DOB_SIGNALS:
             raise ValueError(f'observed must be one of {", ".join(DOB_SIGNALS)}, '
@@ -474,7 +475,7 @@ class DobCompensator(_Baseline):
     config : DobConfig
     controller : Controller, optional
         A fresh controller equal to the loop's (default:
-        ``build_controller(config.controller_kind, {'ts_s': config.ts_s})``). It must not be
+        the registered ``config.controller_kind`` with ``ts_s``). It must not be
         the loop's own object, which is updated separately.
 
     Notes
@@ -494,7 +495,8 @@ class DobCompensator(_Baseline):
         self.config = config
         self.n_nodes = config.q_order
         self._ctrl = (controller if controller is not None
-                      else build_controller(config.controller_kind, {'ts_s': config.ts_s}))
+                      else registry.controller(config.controller_kind).build(
+                          {'ts_s': config.ts_s}))
         self._taps = tuple(float(t) for t in delay_taps(config.delay_samples))
         self._kappa = 1.0 / (config.gain_um_s2_per_v * config.ts_s ** 2)
         self._a = config.pole

@@ -19,10 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hdd_common import registry
 from hdd_common.batching import shared_or_array
-from hdd_controller.batch import BatchPid, BatchSos
-from hdd_controller.linear import PidController, SosController
-from hdd_controller.registry import build_controller
 from hdd_nn.baselines import DobConfig, LeakyIntegratorConfig, delay_taps
 from hdd_nn.rbf import RbfConfig
 
@@ -166,13 +164,11 @@ class _DobGroup:
         self.rows = np.array(rows, dtype=int)
         self.n = c0.q_order
         self.use_e = c0.observed == 'e'
-        ctrl = build_controller(c0.controller_kind, {'ts_s': c0.ts_s})
-        if isinstance(ctrl, PidController):
-            self.ctrl = BatchPid(ctrl, len(rows))
-        elif isinstance(ctrl, SosController):
-            self.ctrl = BatchSos(ctrl, len(rows))
-        else:  # pragma: no cover - every registered kind is one of the two
-            raise TypeError(f'no batched twin of {type(ctrl).__name__}')
+        part = registry.controller(c0.controller_kind)
+        if part.batch is None:
+            raise registry.RegistryError(f'{part.who}: has no batched twin (batch); a batched '
+                                         'observer needs one')
+        self.ctrl = part.batch(part.build({'ts_s': c0.ts_s}), len(rows))
         self.kappa = shared_or_array([1.0 / (c.gain_um_s2_per_v * c.ts_s ** 2)
                                       for c in configs])
         poles = [c.pole for c in configs]
@@ -193,7 +189,7 @@ class _DobGroup:
 
 class BatchDob:
     """Vectorised :class:`~hdd_nn.baselines.DobCompensator`, one configuration (or none) per
-    run, each with its batched controller copy (:mod:`hdd_controller.batch`).
+    run, each with its batched controller copy (the controller part's ``batch``).
 
     Runs are grouped by (controller kind, ts, Q order, number of delay taps, observed signal);
     a run without add-on is in no group (u_NL = f_hat = 0). ``w_out`` holds the Q stages of

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from hdd_common import registry
 from hdd_common.params import ParamSpec
 from hdd_common.registry import CompensatorPart
 from hdd_nn.baselines import (
@@ -146,28 +147,21 @@ low-frequency gain C(1) / T of ``table2-nodes235``)."""
 
 
 def dob_config(name: str) -> DobConfig:
-    """A named observer of :data:`DOB_CONFIG_NAMES`."""
-    # The nominal plant is the loop's rigid body: its constants live with the plants.
-    from hdd_plant.model import GAIN_UM_S2_PER_V
-    from hdd_plant.spinstand import (
-        SPINSTAND_DELAY_S,
-        SPINSTAND_GAIN_UM_S2_PER_V,
-        SPINSTAND_TS_S,
-    )
-
+    """A named observer of :data:`DOB_CONFIG_NAMES`: the nominal plant is the loop's plant
+    model's (its registry part's ``nominal``), the controller copy the loop's kind."""
     if name == 'dob-section5':
-        return DobConfig(bandwidth_hz=300.0, gain_um_s2_per_v=GAIN_UM_S2_PER_V, ts_s=1e-4,
-                         controller_kind='pid', name=name)
+        nominal = registry.plant('peng').nominal
+        return DobConfig(bandwidth_hz=300.0, gain_um_s2_per_v=nominal['gain_um_s2_per_v'],
+                         ts_s=nominal['ts_s'], controller_kind='pid', name=name)
     if name == 'dob-section6':
-        from hdd_controller.registry import build_controller
-
-        ctrl = build_controller('section6', {'ts_s': SPINSTAND_TS_S})
+        nominal = registry.plant('spinstand').nominal
+        ts = nominal['ts_s']
+        ctrl = registry.controller('section6').build({'ts_s': ts})
         c_dc = float(abs(ctrl.frequency_response([0.0])[0]))
         return DobConfig.at_gain(
             rbf_small_signal_gain(named_config('table2-nodes235')), c_dc,
-            gain_um_s2_per_v=SPINSTAND_GAIN_UM_S2_PER_V, ts_s=SPINSTAND_TS_S,
-            delay_samples=SPINSTAND_DELAY_S / SPINSTAND_TS_S, controller_kind='section6',
-            name=name)
+            gain_um_s2_per_v=nominal['gain_um_s2_per_v'], ts_s=ts,
+            delay_samples=nominal['delay_s'] / ts, controller_kind='section6', name=name)
     raise ValueError(f'unknown dob configuration {name!r}; known: {", ".join(DOB_CONFIG_NAMES)}')
 
 

@@ -17,10 +17,13 @@ from __future__ import annotations
 from hdd_common.params import ParamSpec
 from hdd_common.registry import PlantPart
 from hdd_common.scenario import DISTURBANCES, StepScenario
-from hdd_plant.model import PlantParams, VcmPlant
+from hdd_plant.model import GAIN_UM_S2_PER_V, PlantParams, VcmPlant
 from hdd_plant.spinstand import (
     DEMAND_KINDS,
     PIVOT_SCALINGS,
+    SPINSTAND_DELAY_S,
+    SPINSTAND_GAIN_UM_S2_PER_V,
+    SPINSTAND_TS_S,
     SpinStandParams,
     SpinStandPlant,
     SpinStandScenario,
@@ -64,7 +67,8 @@ PENG = PlantPart(
                 'flexible modes), step demand',
     params=_common(StepScenario(), PlantParams(), spin=False),
     factory=_peng, scenario_type=StepScenario, params_type=PlantParams, label='Peng VCM',
-    controller='pid', analysis='step')
+    controller='pid', analysis='step',
+    nominal={'gain_um_s2_per_v': GAIN_UM_S2_PER_V, 'delay_s': 0.0, 'ts_s': 1e-4})
 
 _SPIN = SpinStandScenario()
 SPINSTAND = PlantPart(
@@ -87,4 +91,6 @@ SPINSTAND = PlantPart(
         ParamSpec('seed', _SPIN.seed, 'seed of the disturbance realisation (>= 0)'),
     ),
     factory=_spinstand, scenario_type=SpinStandScenario, params_type=SpinStandParams,
-    label='spin stand', controller='section6', analysis='spinstand')
+    label='spin stand', controller='section6', analysis='spinstand',
+    nominal={'gain_um_s2_per_v': SPINSTAND_GAIN_UM_S2_PER_V, 'delay_s': SPINSTAND_DELAY_S,
+             'ts_s': SPINSTAND_TS_S})
