@@ -159,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument('--bag', type=Path, metavar='PATH',
                    help='record the run into a new rosbag2 MCAP bag directory (refused if it '
                         'exists); the recorder joins the lockstep, so no sample is dropped')
+    g.add_argument('--foxglove', nargs='?', const='8765', metavar='[HOST:]PORT',
+                   help='serve the run live over the Foxglove WebSocket protocol (default '
+                        '127.0.0.1:8765; docs/foxglove.md); the loop never waits for it')
     args = p.parse_args(argv)
     if args.spinstand:
         p.set_defaults(**SPINSTAND_DEFAULTS)
@@ -194,6 +197,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'run_graph.py: error: --domain-id {args.domain_id} is reserved by '
                       'another run on this machine', file=sys.stderr)
                 return 1
+        if args.foxglove is not None:  # the live view (hdd_bag.live_view, docs/foxglove.md)
+            from hdd_bag.live_view import ViewError, graph_view
+            try:
+                graph_kw['domain_id'] = stack.enter_context(
+                    graph_view(args.foxglove, args.domain_id, args.hosts)).domain_id
+            except ViewError as exc:
+                print(f'run_graph.py: error: --foxglove: {exc}', file=sys.stderr)
+                return exc.exit_code
         try:
             if args.hosts == 'netns':
                 why = netns.unavailable()
