@@ -308,3 +308,34 @@ def test_the_writer_keeps_no_state_per_completed_sample(tmp_path):
         assert max(sizes) == 1 and sizes[-1] == 0
         assert w.complete_samples == tr.step.size
     assert os.path.isfile(tmp_path / 'm' / 'metadata.yaml')
+
+
+def test_bag_py_info_json_to_stdout_and_the_ros2_bag_info_fields(tmp_path):
+    """``info --json -`` writes only the JSON, to standard output; ``info`` prints what
+    ``ros2 bag info`` prints: files, size, storage, distro, duration, start and end, messages,
+    each topic with type, count and format, the services, and the chunk compression."""
+    sc = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.01)
+    bag = tmp_path / 'b'
+    hbag.write_trace_bag(bag, simulate(sc), sc, resolve_config(sc.nn), compression='zstd',
+                         max_bag_duration_s=0.004)
+    r = _run(str(SCRIPTS / 'bag.py'), 'info', str(bag), '--json', '-')
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info == json.loads(json.dumps(hbag.bag_info(bag)))
+    assert info['files'] == ['b_0.mcap', 'b_1.mcap', 'b_2.mcap']
+    r = _run(str(SCRIPTS / 'bag.py'), 'info', str(bag))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[:3] == ['Files:             b_0.mcap', '                   b_1.mcap',
+                         '                   b_2.mcap']
+    for text in ('Bag size:          ', 'Storage id:        mcap', 'ROS Distro:        jazzy',
+                 f'Duration:          {info["duration_ns"] / 1e9:.9f}s', 'Start:             ',
+                 'End:               ', f'Messages:          {info["message_count"]}',
+                 'Compression:       zstd (MCAP chunks)', 'Service:           0',
+                 'Service information: '):
+        assert any(line.startswith(text) for line in lines), text
+    topics = [line for line in lines if 'Topic: ' in line]
+    assert len(topics) == len(info['topics'])
+    for t in info['topics']:
+        assert any(f'Topic: {t["name"]} ' in line and f'Type: {t["type"]} ' in line
+                   and f'Count: {t["count"]} |' in line for line in topics), t['name']

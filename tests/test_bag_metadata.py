@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 import yaml
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbag_helpers import PY, start, stop
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 from hdd_bag import bag as hbag
 from hdd_bag.replay import raw_messages

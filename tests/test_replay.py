@@ -12,6 +12,7 @@ import os
 import re
 import signal
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -169,7 +170,8 @@ def test_republish_at_a_rate(domain, tmp_path):
 
 def test_republish_without_a_subscriber_fails_with_one_line(nn_bag):
     _, _, path = nn_bag
-    rc, out, err = stop(start([*REPLAY, str(path), '--wait-timeout', '2']), 120)
+    rc, out, err = stop(start([*REPLAY, str(path), '--wait-timeout', '2', '--private-domain']),
+                        120)
     assert rc == 1
     line = _one_error_line(err)
     assert line.startswith('replay.py: error: no subscriber on /hdd/measurement within 2 s')
@@ -178,11 +180,12 @@ def test_republish_without_a_subscriber_fails_with_one_line(nn_bag):
 
 
 def test_republish_runs_on_a_private_domain_by_default(domain, nn_bag):
-    """Without --domain-id a listener on the test's domain gets nothing."""
+    """With --private-domain a listener on the test's domain gets nothing."""
     _, _, path = nn_bag
     col = Collector()
     try:
-        rc, out, err = stop(start([*REPLAY, str(path), '--wait-subscribers', '0']), 120)
+        rc, out, err = stop(start([*REPLAY, str(path), '--wait-subscribers', '0',
+                                   '--private-domain']), 120)
     finally:
         col.close()
     assert rc == 0, err
@@ -439,3 +442,99 @@ def test_drive_nn_reproduces_a_run_recorded_from_the_graph(tmp_path):
            if not wire.MEASUREMENT.decode(d).frame_id]
     assert [d for _, d in raw_messages(tmp_path / 'driven', [tp.MEASUREMENT.name])[
         tp.MEASUREMENT.name]] == src
+
+
+# --------------------------------------------------------------------------------------------
+# replay as ros2 bag play: the environment's domain, --loop, --start-offset, --foxglove
+# --------------------------------------------------------------------------------------------
+
+def test_replay_as_the_readme_shows_it_reaches_a_subscriber_on_the_environments_domain(
+        domain, nn_bag):
+    """``replay.py BAG`` and nothing else: the environment's ROS_DOMAIN_ID (the test's, in
+    this process's environment), every message of every topic counted."""
+    sc, _, path = nn_bag
+    col = Collector()
+    try:
+        rc, out, err = stop(start([*REPLAY, str(path)]), 120)
+    finally:
+        col.close()
+    assert rc == 0, err
+    assert f'on ROS_DOMAIN_ID {domain} (environment)' in out
+    assert 'replay: waiting up to 30 s for 1 subscriber(s) on /hdd/measurement' in out
+    assert '--wait-subscribers 0 publishes without waiting' in out
+    assert f'replay: {sc.n_steps} samples of {path}' in out
+    want = [step_to_ns(k, sc.ts_s) for k in range(sc.n_steps)]
+    for t in tp.PER_SAMPLE_TOPICS:
+        assert col.got.get(t.name) == want, t.name  # /clock at the recorded sim time
+    assert col.got[tp.RUN_END.name] == [sc.n_steps]
+    assert col.total() == len(tp.PER_SAMPLE_TOPICS) * sc.n_steps + 1
+
+
+def test_loop_and_start_offset(domain, nn_bag):
+    """``--loop --start-offset 0.02``: from sample 200 to the end, again and again, until
+    SIGINT (exit 130)."""
+    sc, _, path = nn_bag
+    k0 = 200
+    want = [step_to_ns(k, sc.ts_s) for k in range(k0, sc.n_steps)]
+    col = Collector()
+    try:
+        proc = start([*REPLAY, str(path), '--loop', '--start-offset', '0.02',
+                      '--topics', tp.MEASUREMENT.name, tp.CLOCK.name])
+        end = time.monotonic() + 120
+        while len(col.got.get(tp.MEASUREMENT.name, [])) < 2 * len(want) + 1:
+            assert proc.poll() is None and time.monotonic() < end
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        rc, out, err = stop(proc, 60)
+    finally:
+        col.close()
+    assert rc == 130, err
+    got = col.got[tp.MEASUREMENT.name]
+    assert got[:2 * len(want)] == want + want
+    assert got[2 * len(want)] == want[0]
+
+
+def test_republish_to_a_foxglove_client(nn_bag):
+    """``--foxglove 127.0.0.1:0 --private-domain``: nobody on ROS, the Foxglove client that
+    subscribes to the measurements is the subscriber waited for, and it gets every one."""
+    from test_foxglove import Client
+
+    sc, tr, path = nn_bag
+    proc = start([*REPLAY, str(path), '--private-domain', '--foxglove', '127.0.0.1:0'])
+    try:
+        line = ''
+        while 'serving on ws://' not in line:
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read()
+        url = re.search(r'ws://127\.0\.0\.1:\d+', line).group(0)
+        client = Client(url, [tp.MEASUREMENT.name, tp.U_NN.name])
+        rc, out, err = stop(proc, 120)
+    finally:
+        stop(proc, 10)
+    deadline = time.monotonic() + 30
+    while len(client.messages(tp.U_NN.name)) < sc.n_steps and time.monotonic() < deadline:
+        time.sleep(0.05)
+    client.close()
+    assert rc == 0, err
+    meas = client.messages(tp.MEASUREMENT.name)
+    assert [t for t, _ in meas] == [step_to_ns(k, sc.ts_s) for k in range(sc.n_steps)]
+    assert [wire.MEASUREMENT.decode(d).y_um for _, d in meas] == list(tr.y)
+    assert [wire.CONTROL.decode(d).u_v for _, d in client.messages(tp.U_NN.name)] == list(
+        tr.u_nn)
+
+
+@pytest.mark.parametrize('extra, env, text', [
+    (['--start-offset', '1'], {}, '--start-offset 1 s is past the last sample of the bag'),
+    (['--start-offset', '-1'], {}, '--start-offset must be >= 0'),
+    (['--private-domain', '--domain-id', '3'], {}, 'exclude each other'),
+    (['--drive', 'nn', '--out', '@NEW@', '--loop'], {}, '--loop: only when republishing'),
+    (['--foxglove', 'x:y'], {}, '--foxglove: expected [HOST:]PORT'),
+    ([], {'ROS_DOMAIN_ID': 'abc'}, "ROS_DOMAIN_ID='abc' in the environment is not a domain id"),
+])
+def test_bad_republish_input_gives_one_line_and_exit_2(nn_bag, tmp_path, extra, env, text):
+    _, _, path = nn_bag
+    extra = [str(tmp_path / 'new') if a == '@NEW@' else a for a in extra]
+    rc, _, err = stop(start([*REPLAY, str(path), *extra], env={**os.environ, **env}), 60)
+    assert rc == 2
+    assert text in _one_error_line(err)
+    assert not (tmp_path / 'new').exists()

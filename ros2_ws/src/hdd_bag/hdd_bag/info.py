@@ -110,6 +110,7 @@ def format_bag_info(info: dict) -> str:
         f'Messages:          {info["message_count"]}',
         f'Chunks:            {info["chunk_count"]}'
         + (f' ({", ".join(info["compression"])})' if info['compression'] else ''),
+        f'Compression:       {", ".join(info["compression"]) or "none"} (MCAP chunks)',
     ]
     w_name = max((len(t['name']) for t in info['topics']), default=0)
     w_type = max((len(t['type']) for t in info['topics']), default=0)
@@ -120,6 +121,7 @@ def format_bag_info(info: dict) -> str:
                      f'{t["serialization_format"]}')
     if not info['topics']:
         lines.append('Topic information: ')
+    lines += ['Service:           0', 'Service information: ']  # a servo run has none
     run = info['run'] or {}
     sc = info['scenario']
     lines.append(f'Run:               {info["run_id"]}' if info['run_id'] else
@@ -135,7 +137,7 @@ def format_bag_info(info: dict) -> str:
 
 
 def bag_main(argv: list[str] | None = None) -> int:
-    """``bag.py info BAG [--json P] | recover BAG --out NEW``; returns the exit code."""
+    """``bag.py info BAG [--json P|-] | recover BAG --out NEW``; returns the exit code."""
     import sys
     import time
 
@@ -145,7 +147,8 @@ def bag_main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest='command', required=True, metavar='{info,recover}')
     pi = sub.add_parser('info', help='topics, counts, duration, the run and its status')
     pi.add_argument('bag', type=Path, metavar='BAG')
-    pi.add_argument('--json', type=Path, metavar='PATH', help='also write the info as JSON')
+    pi.add_argument('--json', type=Path, metavar='PATH',
+                    help="also write the info as JSON ('-': only the JSON, to standard output)")
     pr = sub.add_parser('recover', help='rebuild a finalised bag from an unfinished one')
     pr.add_argument('bag', type=Path, metavar='BAG')
     pr.add_argument('--out', type=Path, metavar='NEW_BAG', required=True,
@@ -155,15 +158,20 @@ def bag_main(argv: list[str] | None = None) -> int:
         sp.error = p.error  # one line, prog bag.py
     args = p.parse_args(argv)
     if args.command == 'info':
-        if args.json is not None:
+        to_stdout = args.json == Path('-')
+        if args.json is not None and not to_stdout:
             check_output_path(p, '--json', args.json, suffixes=('.json',))
         try:
             info = bag_info(args.bag)
         except BagReadError as exc:
             p.error(str(exc))
+        text = json.dumps(info, indent=2) + '\n'
+        if to_stdout:
+            sys.stdout.write(text)
+            return 0
         print(format_bag_info(info))
         if args.json is not None:
-            args.json.write_text(json.dumps(info, indent=2) + '\n')
+            args.json.write_text(text)
         return 0
     try:
         check_new_bag_path(args.out)

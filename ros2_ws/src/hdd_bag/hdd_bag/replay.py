@@ -1,18 +1,26 @@
-"""Replay a recorded run: republish it, or drive a live NN node with its measurements.
+"""Replay a recorded run: republish it as ``ros2 bag play`` does, or drive a live NN node with
+its measurements.
 
-Both modes run on a private ``ROS_DOMAIN_ID`` reserved the way ``run_graph.py`` reserves one
-(:func:`hdd_bringup.graph.reserve_domain_id`, localhost discovery, :func:`hdd_bringup.graph.
-ros_environment`), unless ``--domain-id N`` names a domain to share; that domain is then used
-as it is, *without* a reservation (it is the domain of someone else's graph or tools, which
-may hold the reservation themselves).
+``scripts/replay.py BAG`` (console script ``replay_bag``) republishes on the environment's
+``ROS_DOMAIN_ID`` with the environment's discovery settings, as ``ros2 bag play`` does;
+``--private-domain`` republishes on a private ``ROS_DOMAIN_ID`` reserved the way
+``run_graph.py`` reserves one (:func:`hdd_bringup.graph.reserve_domain_id`, localhost discovery,
+:func:`graph_environment`), ``--domain-id N`` on domain N, used as it is, *without* a
+reservation (it is the domain of someone else's graph or tools, which may hold the reservation
+themselves). The drive (``--drive nn``) runs on a private reserved domain unless
+``--domain-id`` is given.
 
-``scripts/replay.py BAG`` (console script ``replay_bag``) republishes the bag's messages in
-sample order (measurement, /clock, plant_truth, u_linear, u_nn, nn_state of each sample, the
-run end last) with their recorded stamps and a ``/clock`` message per sample, on the graph's
-topics and QoS, as the serialized bytes stored in the bag. It first waits (``--wait-timeout``,
-default 30 s) until the measurement topic has ``--wait-subscribers`` subscribers (default 1)
-and every subscriber discovered on a republished topic is matched, and fails with one line
-and exit 1 if none came: nothing is reported as replayed that nobody received. Pacing:
+The republish sends the bag's messages in sample order (measurement, /clock, plant_truth,
+u_linear, u_nn, nn_state of each sample, the run end last) with their recorded stamps and a
+``/clock`` message per sample at the recorded simulated time, on the graph's topics and QoS,
+as the serialized bytes stored in the bag; ``--start-offset S`` starts at the first sample at
+or after S s, ``--loop`` starts again at the end until interrupted, ``--topics`` chooses the
+topics, ``--foxglove [[HOST:]PORT]`` also serves them over the Foxglove WebSocket protocol
+(:mod:`hdd_bag.foxglove_view`). It first waits (``--wait-timeout``, default 30 s) until the
+measurement topic has ``--wait-subscribers`` subscribers (default 1; with ``--foxglove`` a
+Foxglove client subscribed to the measurements counts too) and every subscriber discovered on
+a republished topic is matched, saying so in one line, and fails with one line and exit 1 if
+none came: nothing is reported as replayed that nobody received. Pacing:
 
 * default, as fast as the subscribers take it: after every ``--window`` samples (default 10)
   each publisher waits until all its matched reliable subscriptions acknowledged what it sent
@@ -22,7 +30,8 @@ and exit 1 if none came: nothing is reported as replayed that nobody received. P
   reception, not the application's take). The replay process gives its writers a 1 ms
   heartbeat period (a Fast DDS default profile, unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is
   set already), since acknowledgements only come on heartbeats (default 3 s);
-* ``--rate R``: sample k goes out at wall time t_k / R after the start (R = 1 is real time).
+* ``--rate R``: sample k goes out at wall time (t_k - t_start) / R after the start (R = 1 is
+  real time).
 
 ``scripts/replay.py BAG --drive nn --out NEW_BAG [--config NAME | --config-json JSON]`` is a
 master of the lockstep protocol (:class:`hdd_common.ros.LockstepMaster`): it picks a run id,
@@ -56,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bag import bag as hbag
+from hdd_bag.foxglove_view import FoxgloveView, ViewError, parse_endpoint
 from hdd_bringup.processes import die_with, stop_groups
 from hdd_common import registry, wire
 from hdd_common import topics as tp
@@ -251,20 +261,23 @@ def _wait_until(cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.02
     return True
 
 
-def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float) -> str:
+def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float,
+                         view=None) -> str:
     """Wait until the measurement publisher (or the first one) has ``n`` matched
-    subscriptions, then until every subscription discovered on any republished topic is
-    matched too (its first samples would be lost otherwise); returns the topic waited on.
+    subscriptions -- or, with a Foxglove ``view``, a client subscribed to its channel --, then
+    until every subscription discovered on any republished topic is matched too (its first
+    samples would be lost otherwise); returns the topic waited on.
 
     Raises
     ------
     ReplayError
-        Fewer than ``n`` subscribers within ``timeout_s``.
+        Fewer than ``n`` subscribers (and no Foxglove client) within ``timeout_s``.
     """
     name = tp.MEASUREMENT.name if tp.MEASUREMENT.name in pubs else next(iter(pubs))
     first = pubs[name]
     end = time.monotonic() + timeout_s
-    if not _wait_until(lambda: first.get_subscription_count() >= n, timeout_s):
+    if not _wait_until(lambda: first.get_subscription_count() >= n
+                       or (view is not None and view.subscribed(name) > 0), timeout_s):
         raise ReplayError(f'no subscriber on {name} within {timeout_s:g} s on ROS_DOMAIN_ID '
                           f'{_domain()} (found {first.get_subscription_count()}, need {n}); '
                           'nothing was published')
@@ -273,25 +286,47 @@ def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float
     return name
 
 
+def start_sample(n_samples: int, ts_s: float, start_offset_s: float) -> int:
+    """The first sample republished with ``--start-offset`` (as ``ros2 bag play
+    --start-offset``: the first whose time t_k is not before the offset).
+
+    Raises
+    ------
+    ValueError
+        An offset that is negative, not finite, or not before the last sample.
+    """
+    if not (math.isfinite(start_offset_s) and start_offset_s >= 0):
+        raise ValueError(f'--start-offset must be >= 0 and finite, got {start_offset_s!r}')
+    want = round(start_offset_s * NS_PER_S)
+    k0 = next((k for k in range(n_samples) if step_to_ns(k, ts_s) >= want), n_samples)
+    if k0 >= n_samples:
+        last = step_to_ns(max(n_samples - 1, 0), ts_s) / NS_PER_S
+        raise ValueError(f'--start-offset {start_offset_s:g} s is past the last sample of the '
+                         f'bag (t = {last:g} s)')
+    return k0
+
+
 def republish(path: str | Path, *, rate: float | None = None,
               topics: Iterable[str] = DEFAULT_TOPICS, wait_subscribers: int = 1,
               wait_timeout_s: float = 30.0, timeout_s: float = 30.0, window: int = 10,
-              progress: Callable[[str], None] | None = None) -> tuple[int, int]:
+              progress: Callable[[str], None] | None = None, start_offset_s: float = 0.0,
+              loop: bool = False, view=None) -> tuple[int, int]:
     """Republish a bag's run in sample order (see the module docstring) on this process's
-    ROS domain.
+    ROS domain, as ``ros2 bag play`` plays a bag.
 
     Parameters
     ----------
     path : path-like
         The bag.
     rate : float, optional
-        Real-time factor (sample k at t_k / rate after the start); None: as fast as the
-        subscribers take it.
+        Real-time factor (sample k at (t_k - t_start) / rate after the start); None: as fast
+        as the subscribers take it.
     topics : iterable of str
         Topics to publish (default all but the recorder's acks).
     wait_subscribers : int
         Wait (up to ``wait_timeout_s``) until the measurement topic has this many
-        subscriptions; 0: publish whether anyone listens or not.
+        subscriptions (or, with ``view``, a Foxglove client subscribed to it); 0: publish
+        whether anyone listens or not.
     wait_timeout_s : float
         Wall limit of the subscriber wait.
     timeout_s : float
@@ -299,17 +334,27 @@ def republish(path: str | Path, *, rate: float | None = None,
     window : int
         Without ``rate``: samples sent between two acknowledgement waits (1 ..
         LOCKSTEP_QOS_DEPTH // 2).
+    start_offset_s : float
+        Start at the first sample whose time is not before this (s of simulated time).
+    loop : bool
+        Republish again from the start (offset) when the end is reached, until interrupted.
+    view : FoxgloveView, optional
+        Also hand every message republished to this Foxglove server, with its stamp as the
+        log time (:mod:`hdd_bag.foxglove_view`; never waits for a client).
 
     Returns
     -------
     (int, int)
-        Samples published, and the subscribers matched on the measurement topic (or the
-        first topic) at the start.
+        Samples published (over every pass), and the subscribers matched on the measurement
+        topic (or the first topic) at the start.
 
     Raises
     ------
     ReplayError
-        No subscriber within the wait, or an acknowledgement that did not come.
+        No subscriber within the wait, an acknowledgement that did not come, or a
+        ``start_offset_s`` past the last sample.
+    ValueError
+        A bad ``window``.
     """
     from rclpy.duration import Duration
     from rclpy.node import Node
@@ -323,6 +368,11 @@ def republish(path: str | Path, *, rate: float | None = None,
     topics = list(topics)
     msgs = raw_messages(path, topics)
     samples, tail = sample_schedule(msgs, ts_s, topics)
+    try:
+        k0 = start_sample(len(samples), ts_s, start_offset_s) if samples else 0
+    except ValueError as exc:  # the bag holds fewer samples than its scenario announced
+        raise ReplayError(str(exc)) from None
+    tail_t = [hbag.frame_time_ns(hbag.decode(name, data)) for name, data in tail]
     ctx = _init()
     node = None
     try:
@@ -334,36 +384,48 @@ def republish(path: str | Path, *, rate: float | None = None,
         pubs = _publishers(node, names)
         matched = 0
         if wait_subscribers > 0:
-            first = wait_for_subscribers(node, pubs, wait_subscribers, wait_timeout_s)
+            first = wait_for_subscribers(node, pubs, wait_subscribers, wait_timeout_s, view)
             matched = pubs[first].get_subscription_count()
         ack_timeout = Duration(seconds=timeout_s)
-        t0 = time.monotonic()
-        for k, sample in enumerate(samples):
-            if rate is not None:
-                delay = t0 + step_to_ns(k, ts_s) / NS_PER_S / rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            for name, data in sample:
+        sent = 0
+        while True:
+            t0 = time.monotonic()
+            t_start = step_to_ns(k0, ts_s)
+            for k in range(k0, len(samples)):
+                t_k = step_to_ns(k, ts_s)
+                if rate is not None:
+                    delay = t0 + (t_k - t_start) / NS_PER_S / rate - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                for name, data in samples[k]:
+                    pubs[name].publish(data)
+                    if view is not None:
+                        view.log(name, data, t_k)
+                sent += 1
+                if rate is None and ((k + 1) % window == 0 or k + 1 == len(samples)):
+                    _wait_acked(pubs, ack_timeout, timeout_s, f'sample {k}')
+                if progress is not None and sent % 1000 == 0:
+                    progress(f'{sent} samples' + (f' ({k + 1}/{len(samples)})' if loop
+                                                  else f'/{len(samples) - k0}'))
+            for (name, data), t_ns in zip(tail, tail_t, strict=True):
                 pubs[name].publish(data)
-            if rate is None and ((k + 1) % window == 0 or k + 1 == len(samples)):
-                for p in pubs.values():
-                    if not p.wait_for_all_acked(ack_timeout):
-                        raise ReplayError(f'{p.topic_name}: sample {k} not acknowledged '
-                                          f'within {timeout_s:g} s')
-            if progress is not None and (k + 1) % 1000 == 0:
-                progress(f'{k + 1}/{len(samples)} samples')
-        for name, data in tail:
-            pubs[name].publish(data)
-        # everything delivered before the publishers go away (also after a --rate replay)
-        for p in pubs.values():
-            if not p.wait_for_all_acked(ack_timeout):
-                raise ReplayError(f'{p.topic_name}: the last samples were not acknowledged '
-                                  f'within {timeout_s:g} s')
-        return len(samples), matched
+                if view is not None:
+                    view.log(name, data, t_ns)
+            # everything delivered before the publishers go away (also after a --rate replay)
+            _wait_acked(pubs, ack_timeout, timeout_s, 'the last samples were')
+            if not loop:
+                return sent, matched
     finally:
         if node is not None:
             node.destroy_node()
         ctx.try_shutdown()
+
+
+def _wait_acked(pubs: dict[str, object], ack_timeout, timeout_s: float, what: str) -> None:
+    for p in pubs.values():
+        if not p.wait_for_all_acked(ack_timeout):
+            raise ReplayError(f'{p.topic_name}: {what} not acknowledged within '
+                              f'{timeout_s:g} s')
 
 
 # --------------------------------------------------------------------------------------------
@@ -814,14 +876,29 @@ def main(argv: list[str] | None = None) -> int:
     from hdd_common.cli import OneLineParser
 
     p = OneLineParser(prog='replay.py', description=(
-        'Republish a recorded run in sample order with /clock, or drive a live NN node with '
-        'its measurements (open loop) and record the outputs. Runs on a private, reserved '
-        'ROS_DOMAIN_ID (printed) unless --domain-id is given.'))
+        'Republish a recorded run in sample order with /clock, as ros2 bag play plays a bag: '
+        "on the environment's ROS_DOMAIN_ID, or with --private-domain on a private, reserved "
+        'ROS_DOMAIN_ID (printed). Or drive a live NN node with its measurements (open loop) '
+        'and record the outputs, on a private, reserved ROS_DOMAIN_ID. --domain-id N uses N '
+        'for either.'))
     p.add_argument('bag', type=Path, metavar='BAG', help='recorded bag directory')
     p.add_argument('--domain-id', type=int, metavar='N', default=None,
                    help='share ROS_DOMAIN_ID N (0..232) with other processes instead of a '
                         'private domain; N is then used as it is, not reserved (the '
                         "reservation, the domain_coordinator port, is its owner's)")
+    p.add_argument('--private-domain', action='store_true',
+                   help='republish on a private, reserved ROS_DOMAIN_ID instead of the '
+                        "environment's (nobody else hears it; for a test or a --foxglove view)")
+    p.add_argument('--loop', action='store_true',
+                   help='republish again from the start when the end is reached, until '
+                        'interrupted (as ros2 bag play --loop)')
+    p.add_argument('--start-offset', type=float, metavar='S', default=0.0,
+                   help='start S seconds of simulated time into the run (as ros2 bag play '
+                        '--start-offset; default 0)')
+    p.add_argument('--foxglove', nargs='?', const='8765', metavar='[HOST:]PORT', default=None,
+                   help='also serve the republished topics over the Foxglove WebSocket '
+                        'protocol (default 127.0.0.1:8765; docs/foxglove.md); a Foxglove '
+                        'client subscribed to the measurements counts as a subscriber')
     p.add_argument('--rate', type=float, metavar='R', default=None,
                    help='real-time factor (1 = real time); default: as fast as the '
                         'subscribers acknowledge')
@@ -890,7 +967,19 @@ def main(argv: list[str] | None = None) -> int:
         bad = [t for t in topics if t not in hbag.TOPICS_BY_NAME]
         if bad:
             p.error(f'--topics: not a topic of the graph: {bad[0]!r}')
+        domain = _republish_domain(p, args)
+        try:
+            start_sample(rec.scenario.n_steps, rec.scenario.ts_s, args.start_offset)
+            endpoint = None if args.foxglove is None else parse_endpoint(args.foxglove)
+        except (ValueError, ViewError) as exc:
+            p.error(f'--foxglove: {exc}' if isinstance(exc, ViewError) else str(exc))
     else:
+        for flag in ('private_domain', 'loop', 'foxglove'):
+            if getattr(args, flag) not in (None, False):
+                p.error(f'--{flag.replace("_", "-")}: only when republishing (not with '
+                        '--drive)')
+        if args.start_offset != 0.0:
+            p.error('--start-offset: only when republishing (not with --drive)')
         if args.out is None:
             p.error('--drive nn needs --out NEW_BAG')
         try:
@@ -906,11 +995,13 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             p.error(str(exc))
     try:
+        if args.drive is None:
+            with domain as (did, how):
+                return _republish_cli(args, rec, topics, f'ROS_DOMAIN_ID {did} ({how})',
+                                      endpoint)
         with replay_domain(args.domain_id) as did:
             where = (f'ROS_DOMAIN_ID {did} ' + ('(shared)' if args.domain_id is not None
                                                 else '(private)'))
-            if args.drive is None:
-                return _republish_cli(args, rec, topics, where)
             return _drive_cli(args, rec, cfg, where)
     except ReplayError as exc:
         sys.stderr.write(f'replay.py: error: {exc}\n')
@@ -926,22 +1017,64 @@ def main(argv: list[str] | None = None) -> int:
         raise
 
 
-def _republish_cli(args, rec: hbag.RecordedRun, topics: list[str], where: str) -> int:
-    print(f'replay: republishing {args.bag} ({rec.label}) on {where}'
-          + (f'; waiting for {args.wait_subscribers} subscriber(s)'
-             if args.wait_subscribers else ''), flush=True)
-    profile = use_fast_heartbeat()
-    try:
-        n, matched = republish(args.bag, rate=args.rate, topics=topics,
-                               wait_subscribers=args.wait_subscribers,
-                               wait_timeout_s=args.wait_timeout, timeout_s=args.timeout,
-                               window=args.window,
-                               progress=lambda s: print(f'replay: {s}', flush=True))
-    finally:
-        if profile is not None:
-            profile.unlink(missing_ok=True)
-    print(f'replay: {n} samples of {args.bag} ({rec.label}) republished'
-          + (f' to {matched} subscriber(s)' if args.wait_subscribers else ''))
+def _republish_domain(p, args) -> contextlib.AbstractContextManager:
+    """Where a republish runs, as a context yielding ``(domain id, how)``: the environment's
+    ``ROS_DOMAIN_ID`` and discovery as they are (as ``ros2 bag play``), ``--domain-id N``
+    (shared, localhost discovery) or ``--private-domain`` (reserved)."""
+    if args.private_domain and args.domain_id is not None:
+        p.error('--private-domain and --domain-id exclude each other')
+
+    @contextlib.contextmanager
+    def chosen():
+        if args.private_domain or args.domain_id is not None:
+            with replay_domain(args.domain_id) as did:
+                yield did, 'private' if args.private_domain else 'shared'
+        else:
+            yield did_env, 'environment'
+
+    did_env = None
+    if not (args.private_domain or args.domain_id is not None):
+        try:
+            did_env = environment_domain_id()
+        except ValueError as exc:
+            p.error(str(exc))
+    return chosen()
+
+
+def _republish_cli(args, rec: hbag.RecordedRun, topics: list[str], where: str,
+                   endpoint: tuple[str, int] | None) -> int:
+    print(f'replay: republishing {args.bag} ({rec.label}) on {where}', flush=True)
+    with contextlib.ExitStack() as stack:
+        view = None
+        if endpoint is not None:
+            n_msgs = rec.scenario.n_steps * len(topics) + 16
+            try:
+                view = stack.enter_context(FoxgloveView(endpoint, backlog=n_msgs))
+            except ViewError as exc:
+                raise ReplayError(f'--foxglove: {exc}') from None
+            print(f'replay: serving on {view.url} for Foxglove (docs/foxglove/layout.json)',
+                  flush=True)
+        if args.wait_subscribers:
+            measured = tp.MEASUREMENT.name if tp.MEASUREMENT.name in topics else topics[0]
+            print(f'replay: waiting up to {args.wait_timeout:g} s for '
+                  f'{args.wait_subscribers} subscriber(s) on {measured} ({where})'
+                  + (f' or a Foxglove client at {view.url}' if view is not None else '')
+                  + '; --wait-subscribers 0 publishes without waiting', flush=True)
+        profile = use_fast_heartbeat()
+        try:
+            n, matched = republish(args.bag, rate=args.rate, topics=topics,
+                                   wait_subscribers=args.wait_subscribers,
+                                   wait_timeout_s=args.wait_timeout, timeout_s=args.timeout,
+                                   window=args.window, start_offset_s=args.start_offset,
+                                   loop=args.loop, view=view,
+                                   progress=lambda s: print(f'replay: {s}', flush=True))
+        finally:
+            if profile is not None:
+                profile.unlink(missing_ok=True)
+        print(f'replay: {n} samples of {args.bag} ({rec.label}) republished'
+              + (f' to {matched} subscriber(s)' if args.wait_subscribers else ''))
+        if view is not None:
+            print(f'replay: {view.summary()}')
     return EXIT_OK
 
 
