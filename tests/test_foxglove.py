@@ -14,6 +14,7 @@ import re
 import struct
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -228,3 +229,35 @@ def test_run_graph_serves_the_run_and_its_trace_is_unchanged(tmp_path, reference
 def test_run_graph_bad_foxglove_values(flags, text):
     rc, _, err = stop(start([PY, 'scripts/run_graph.py', *flags]), 120)
     assert rc == 2 and text in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_the_shipped_layout_plots_fields_of_the_served_channels():
+    """``docs/foxglove/layout.json`` is :func:`layout`, its panels are the leaves of its
+    split tree, and every plotted path names a numeric field of a served channel's message
+    (so it shows on the live view and on a bag alike)."""
+    from hdd_bag.foxglove_layout import layout, layout_json
+
+    repo = Path(__file__).resolve().parents[1]
+    assert (repo / 'docs' / 'foxglove' / 'layout.json').read_text() == layout_json()
+    lay = layout()
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node['first']) + leaves(
+            node['second'])
+
+    assert sorted(leaves(lay['layout'])) == sorted(lay['configById'])
+    served = {t.name: t.type for t in VIEW_TOPICS}
+    fields = {}
+    for name, text in wire.msg_definitions().items():
+        fields[name] = {line.split()[1]: line.split()[0] for line in text.splitlines()
+                        if line.strip() and not line.startswith('#') and len(line.split()) > 1}
+    plotted = set()
+    for panel in lay['configById'].values():
+        for s in panel['paths']:
+            topic, _, field = s['value'].partition('.')
+            name = re.sub(r'\[\d+\]$', '', field)
+            assert fields[served[topic]][name].startswith('float64'), s['value']
+            plotted.add(f'{topic}.{name}')
+    assert plotted == {'/hdd/measurement.y_um', '/hdd/measurement.d_um', '/hdd/u_linear.u_v',
+                       '/hdd/u_nn.u_v', '/hdd/nn_state.f_hat_v', '/hdd/plant_truth.f_true_v',
+                       '/hdd/nn_state.weights_v'}
