@@ -165,6 +165,9 @@ def main() -> int:
     import numpy  # after the check: it is not there on every machine
 
     prefix = Path(sys.prefix)
+    n_msg = len(list((SRC / 'msg').glob('*.msg')))
+    print(f'build_interfaces: building {PKG} ({n_msg} messages) with CMake into {prefix}; '
+          f'about a minute, log in {LOG}', flush=True)
     fix_cmake_paths(prefix, sysconfig.get_paths()['include'], numpy.get_include())
     try:
         build(prefix)
@@ -175,7 +178,6 @@ def main() -> int:
             print('\n'.join(tail), file=sys.stderr)
         fail(str(e), 1)
     version = ET.parse(SRC / 'package.xml').findtext('version')
-    n_msg = len(list((SRC / 'msg').glob('*.msg')))
     print(f'build_interfaces: installed {PKG} {version} ({n_msg} messages) into {prefix} '
           f'in {time.monotonic() - t0:.1f} s')
     return 0

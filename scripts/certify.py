@@ -83,17 +83,19 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError, KeyError) as exc:
             p.error(f'--trace {str(args.trace)!r}: {exc}')
         y, d, f = tr.y, tr.d, tr.f_true
+        _check_run(p, f'--trace {str(args.trace)!r}', y, d, f)
     elif args.bag is not None:
         from hdd_bag import bag as hbag
         try:
             rec = hbag.read_bag(args.bag)
-            tr = rec.trace
+            tr = rec.complete_trace  # a stopped run's last sample lacks its truth
         except (OSError, ValueError, KeyError) as exc:  # BagReadError is a ValueError
             p.error(f'--bag {str(args.bag)!r}: {exc}')
-        if rec.open_loop or not np.isfinite(tr.f_true).all():
+        if rec.open_loop or (tr.f_true.size and not np.isfinite(tr.f_true).any()):
             p.error(f'--bag {str(args.bag)!r}: the run has no plant truth (an open-loop '
                     'replay?); the fit needs f_true')
         y, d, f = tr.y, tr.d, tr.f_true
+        _check_run(p, f'--bag {str(args.bag)!r}', y, d, f)
     else:
         y, d, f = reference_run(args.loop, cfg)
     fit = fit_ideal_weights(cfg, y, d, f)
@@ -113,6 +115,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2, allow_nan=True) + '\n')
     return 0
+
+
+def _check_run(p, what: str, y, d, f) -> None:
+    """A recorded run the ideal-weight fit can take: samples, every value finite."""
+    if y.size == 0:
+        p.error(f'{what}: the run has no samples; the fit needs a recorded run')
+    for name, v in (('y', y), ('d', d), ('f_true', f)):
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            p.error(f'{what}: {name} is not finite in {bad.size} of {v.size} samples (first at '
+                    f'sample {bad[0]}: {float(v[bad[0]])!r}); the fit needs finite values')
 
 
 if __name__ == '__main__':

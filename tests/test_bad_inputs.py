@@ -7,6 +7,7 @@ existing plain file in it, ``@BAG@`` a finished bag that no case may change.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -15,7 +16,15 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
+from hdd_bag import bag as hbag
 from hdd_bringup.graph import ros_environment
+from hdd_common import topics as tp
+from hdd_common import wire
+from hdd_common.scenario import StepScenario
+from hdd_common.stamps import NS_PER_S, step_to_ns
+from hdd_common.trace import write_trace_csv
+from hdd_nn.rbf import resolve_config
+from hdd_studies.section5.loop import simulate
 
 SCRIPTS = REPO / 'scripts'
 
@@ -125,6 +134,21 @@ CASES = [
     (_node('hdd_bag.recorder_node') + ['-p', 'bag_path:=@TMP@/new', '-p',
                                        'max_bag_duration_s:=.inf'], 2,
      'recorder: invalid parameter max_bag_duration_s=inf'),
+    # recorded runs that hold nothing to fit or analyse (the inputs fixture makes them)
+    (_script('certify.py') + ['--loop', 'section5', '--nn', 'paper-sim', '--trace',
+                              '@TMP@/header.csv'], 2,
+     "--trace '@TMP@/header.csv': the run has no samples"),
+    (_script('certify.py') + ['--loop', 'section5', '--nn', 'paper-sim', '--trace',
+                              '@TMP@/nan.csv'], 2,
+     "--trace '@TMP@/nan.csv': y is not finite in 1 of 50 samples (first at sample 7: nan)"),
+    (_script('certify.py') + ['--loop', 'section5', '--nn', 'paper-sim', '--bag',
+                              '@TMP@/empty_run'], 2,
+     "--bag '@TMP@/empty_run': the run has no samples"),
+    (_script('analyze.py') + ['@TMP@/empty_run'], 1,
+     "@TMP@/empty_run: the bag holds no sample of its run (status 'interrupted', 0 "
+     'measurements); not analysed'),
+    (_script('analyze.py') + ['@TMP@/empty_run', '--reader', 'mcap'], 1,
+     "@TMP@/empty_run: the bag holds no sample of its run"),
 ]
 
 
@@ -142,11 +166,74 @@ def inputs(tmp_path_factory):
     (tmp / 'plain.txt').write_text('not a figure, not a parameter file: [\n')
     (tmp / 'data.png').write_text('x,y\n1,2\n')
     (tmp / 'typo.yaml').write_text('plnt:\n  ros__parameters:\n    duration_s: 0.01\n')
+    _recorded_inputs(tmp)
     bag = tmp / 'bag'  # a bag directory no case may touch (any content will do)
     bag.mkdir()
     (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
     (bag / 'bag.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(64))
     return tmp, tmp / 'plain.txt', bag
+
+
+SHORT = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.005)  # 50 samples
+
+
+def _recorded_inputs(tmp: Path) -> None:
+    """``header.csv`` (a trace CSV without rows), ``nan.csv`` (a run with y NaN at sample 7),
+    ``empty_run`` (a finalised bag of a run that stopped before its first sample)."""
+    tr = simulate(SHORT)
+    write_trace_csv(tr.head(0), tmp / 'header.csv')
+    tr.y[7] = float('nan')
+    write_trace_csv(tr, tmp / 'nan.csv')
+    msgs, desc = hbag.describe_run(SHORT, resolve_config(SHORT.nn), run_id='empty')
+    with hbag.RunBagWriter(tmp / 'empty_run', desc) as w:
+        for name, data in msgs:
+            w.write_raw(name, data)
+        w.close('interrupted')
+
+
+def _interrupted_bag(path: Path) -> tuple:
+    """A bag of a run stopped mid-sample: every message of samples 0..48, only the
+    measurement and /clock of sample 49 (status ``interrupted``, 49 samples)."""
+    tr = simulate(SHORT)
+    cut = SHORT.n_steps - 1
+    msgs, desc = hbag.describe_run(SHORT, resolve_config(SHORT.nn), run_id='cut')
+    with hbag.RunBagWriter(path, desc) as w:
+        for name, data in msgs:
+            w.write_raw(name, data)
+        for k in range(SHORT.n_steps):
+            s = divmod(step_to_ns(k, SHORT.ts_s), NS_PER_S)
+            w.write_raw(tp.MEASUREMENT.name, wire.MEASUREMENT.encode(*s, tr.y[k], tr.d[k]))
+            w.write_raw(tp.CLOCK.name, wire.CLOCK.encode(*s))
+            if k == cut:
+                break
+            w.write_raw(tp.U_LINEAR.name, wire.CONTROL.encode(*s, tr.u_linear[k]))
+            w.write_raw(tp.U_NN.name, wire.CONTROL.encode(*s, tr.u_nn[k]))
+            w.write_raw(tp.NN_STATE.name, wire.NN_STATE.encode(
+                *s, tr.f_hat[k], [float(x) for x in tr.weights[k]]))
+            w.write_raw(tp.PLANT_TRUTH.name, wire.PLANT_TRUTH.encode(
+                *s, tr.pivot[k], tr.pivot_velocity[k], tr.f_true[k]))
+        w.close('interrupted')
+    return tr, cut
+
+
+def test_an_interrupted_bag_is_fitted_and_analysed_on_its_complete_samples(tmp_path):
+    """A run stopped mid-sample has the plant truth of every complete sample: certify fits
+    it, and analyze counts the samples its status counts."""
+    path = tmp_path / 'cut'
+    _, cut = _interrupted_bag(path)
+    rec = hbag.read_bag(path)
+    assert rec.run['samples'] == cut and rec.trace.y.size == cut + 1
+    r = subprocess.run(_script('certify.py') + ['--loop', 'section5', '--nn', 'paper-sim',
+                                                '--bag', str(path), '--no-lmi'],
+                       capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr
+    assert 'Theorem 1 certified' in r.stdout
+    j = tmp_path / 'm.json'
+    r = subprocess.run(_script('analyze.py') + [str(path), '--json', str(j)],
+                       capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr
+    assert f', {cut} samples' in r.stdout
+    assert json.loads(j.read_text())[0]['steps'] == rec.run['samples'] == cut
 
 
 @pytest.mark.parametrize('argv, code, needle', CASES,

@@ -132,6 +132,15 @@ class RecordedRun:
             self._trace = trace_from_messages(self.messages, self.scenario.ts_s)
         return self._trace
 
+    @property
+    def complete_trace(self):
+        """:attr:`trace` cut to the samples whose every per-sample message is in the bag
+        (``run['samples']``): a run stopped mid-sample lacks the last sample's later
+        messages (its u_L, f_V, ...), which are NaN in :attr:`trace`."""
+        tr = self.trace
+        done = self.run.get('samples')
+        return tr.head(int(done)) if isinstance(done, int) and done >= 0 else tr
+
     def stamps_ns(self, topic: str) -> np.ndarray:
         """Stamps (``header.stamp``, or ``clock`` for ``/clock``) of a topic's messages."""
         return np.array([msg_time_ns(m) for _, m in self.messages.get(topic, [])],

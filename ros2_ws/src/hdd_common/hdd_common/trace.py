@@ -60,6 +60,16 @@ class Trace:
         """The CSV columns of :data:`TRACE_COLUMNS` by name."""
         return {c: getattr(self, c) for c in TRACE_COLUMNS}
 
+    def head(self, n: int) -> Trace:
+        """The first ``n`` samples (views of the arrays; all of them if ``n`` is not less)."""
+        if n >= self.step.size:
+            return self
+        cut = {c: getattr(self, c)[:n] for c in TRACE_COLUMNS}
+        return Trace(**cut, weights=self.weights[:n] if self.weights.size else self.weights,
+                     pivot=None if self.pivot is None else self.pivot[:n],
+                     pivot_velocity=(None if self.pivot_velocity is None
+                                     else self.pivot_velocity[:n]))
+
 
 def _csv_row(values) -> list:
     return [int(values[0])] + [repr(float(v)) for v in values[1:]]

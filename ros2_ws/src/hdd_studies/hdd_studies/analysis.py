@@ -73,6 +73,9 @@ def check_analysable(rec: hbag.RecordedRun) -> None:
         why = (rec.run.get('extra') or {}).get('error')
         raise AnalysisError(f'{rec.path}: {what} failed (status {status!r}'
                             + (f': {why}' if why else '') + '); not analysed')
+    if not rec.messages.get(tp.MEASUREMENT.name):
+        raise AnalysisError(f'{rec.path}: the bag holds no sample of its run (status '
+                            f'{status!r}, 0 measurements); not analysed')
 
 
 def nn_label(nn_config: dict | None) -> str:
@@ -183,10 +186,10 @@ def bag_metrics(rec: hbag.RecordedRun) -> dict:
         m = open_loop_metrics(rec)
         m['kind'] = 'open_loop'
     elif registry.plant(rec.plant_model).analysis == 'spinstand':
-        m = spinstand_metrics(rec.trace, sc)
+        m = spinstand_metrics(rec.complete_trace, sc)
         m['kind'] = 'spinstand'
-    else:
-        m = trace_metrics(rec.trace, sc)
+    else:  # the samples whose every message is in the bag, as the run's status counts them
+        m = trace_metrics(rec.complete_trace, sc)
         m['kind'] = 'step'
         m.update(amplitude_um=sc.amplitude_um, disturbance=sc.disturbance, nn=sc.nn,
                  duration_s=sc.duration_s, ts_s=sc.ts_s, step_time_s=sc.step_time_s)
