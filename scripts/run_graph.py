@@ -236,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
             from hdd_bag.live_view import ViewError, graph_view
             try:
                 graph_kw['domain_id'] = stack.enter_context(
-                    graph_view(args.foxglove, args.domain_id, args.hosts)).domain_id
+                    graph_view(args.foxglove, args.domain_id, args.hosts,
+                               namespace=args.namespace)).domain_id
             except ViewError as exc:
                 print(f'run_graph.py: error: --foxglove: {exc}', file=sys.stderr)
                 return exc.exit_code

@@ -10,7 +10,9 @@ reads nothing, one that sends garbage -- is the in-process one bit for bit.
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import struct
 import threading
 import time
@@ -30,9 +32,10 @@ from hdd_bag.foxglove_view import (
 )
 from hdd_bag.live_view import graph_view
 from hdd_bag.schemas import msgdef
-from hdd_bringup.graph import run_scenario
+from hdd_bringup.graph import NodeGraph, load_trace, run_scenario, scenario_parameters
 from hdd_common import topics as tp
 from hdd_common import wire
+from hdd_common.params_yaml import write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_common.trace import read_trace_csv
@@ -147,23 +150,45 @@ def test_a_second_server_on_a_used_port_fails_with_one_line():
     assert '\n' not in str(e.value) and e.value.exit_code == 1
 
 
-def test_a_client_decodes_the_measurements_of_a_graph_run(ros_domain, reference):
-    with graph_view(('127.0.0.1', 0), ros_domain) as live:
-        did, view = live.domain_id, live.view
-        assert did == ros_domain
+LONG = StepScenario(amplitude_um=0.5, nn='paper-sim', duration_s=0.5)  # 5000 samples
+
+
+def test_a_client_decodes_the_measurements_of_a_graph_run(ros_domain, tmp_path):
+    """A view that joins a graph sees what is published once it has discovered the
+    publishers: the loop is held from step 0 (its controller stopped, the plant waits for
+    u_linear, its DDS threads run on) until the view has found the plant and the NN, then the
+    client decodes the measurements, each the in-process run's at its sim time."""
+    ref = simulate(LONG)
+    with graph_view(('127.0.0.1', 0), ros_domain) as live, \
+            NodeGraph(domain_id=ros_domain, log_dir=tmp_path / 'graph') as g:
+        view = live.view
         client = Client(view.url, [tp.MEASUREMENT.name, tp.NN_STATE.name])
         _wait(lambda: view.subscribed(tp.MEASUREMENT.name) == 1)
-        run = run_scenario(SCENARIO, domain_id=did, record_weights=True)
+        params = scenario_parameters(LONG, trace_path=tmp_path / 't.npz', timeout_s=60.0,
+                                     record_weights=True, run_id='view-run',
+                                     run_token='view')
+        pfile = write_params_file(g.log_dir / 'params.yaml', params)
+        for name in params:
+            g.start_node(name, params_files=[pfile])
+        err = g.log_dir / 'plant.err'
+        _wait(lambda: err.exists() and 'step 0' in err.read_text(errors='replace'), 120.0)
+        os.killpg(g.pid('controller'), signal.SIGSTOP)
+        try:
+            _wait(lambda: live.matched(tp.MEASUREMENT) and live.matched(tp.NN_STATE), 120.0)
+        finally:
+            os.killpg(g.pid('controller'), signal.SIGCONT)
+        res = g.wait(timeout_s=300)
+        assert res.ok, res.describe()
         _wait(lambda: len(client.messages(tp.MEASUREMENT.name)) >= 100)
         client.close()
-    _assert_same_trace(run.trace, reference)
+    _assert_same_trace(load_trace(tmp_path / 't.npz')[0], ref)
     got = client.messages(tp.MEASUREMENT.name)
     assert len(got) >= 100
     for t_ns, payload in got:
         f = wire.MEASUREMENT.decode(payload)
-        k = round(t_ns / step_to_ns(1, SCENARIO.ts_s))
-        assert t_ns == step_to_ns(k, SCENARIO.ts_s) == f.sec * 10**9 + f.nanosec  # sim time
-        assert (f.y_um, f.d_um) == (reference.y[k], reference.d[k])
+        k = round(t_ns / step_to_ns(1, LONG.ts_s))
+        assert t_ns == step_to_ns(k, LONG.ts_s) == f.sec * 10**9 + f.nanosec  # sim time
+        assert (f.y_um, f.d_um) == (ref.y[k], ref.d[k])
     states = client.messages(tp.NN_STATE.name)
     assert states and all(len(wire.NN_STATE.decode(d).weights_v) == 3 for _, d in states)
 

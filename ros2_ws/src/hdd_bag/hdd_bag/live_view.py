@@ -38,11 +38,14 @@ class GraphView:
         A started server.
     domain_id : int
         The graph's ROS domain.
+    namespace : str
+        The graph's namespace ('' : the root); the view's subscriptions are made in it.
     """
 
-    def __init__(self, view: FoxgloveView, domain_id: int) -> None:
+    def __init__(self, view: FoxgloveView, domain_id: int, namespace: str = '') -> None:
         self.view = view
         self.domain_id = int(domain_id)
+        self.namespace = namespace
         self.received: dict[str, int] = {}
         self.malformed = 0
         self._stop = threading.Event()
@@ -63,7 +66,9 @@ class GraphView:
         self._ctx = Context()
         rclpy.init(context=self._ctx, domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
-        node = Node('foxglove_view', context=self._ctx, start_parameter_services=False)
+        node = Node('foxglove_view', context=self._ctx, start_parameter_services=False,
+                    namespace=self.namespace or None)
+        self._subs = {}
         for t in self.view.topics:
             if t in tp.LATCHED_TOPICS:
                 qos = qos_for(t, reader=True)
@@ -71,9 +76,9 @@ class GraphView:
                 qos = QoSProfile(depth=VIEW_DEPTH,
                                  reliability=QoSReliabilityPolicy.BEST_EFFORT,
                                  durability=QoSDurabilityPolicy.VOLATILE)
-            node.create_subscription(message_type(t), t.name,
-                                     lambda data, name=t.name: self._on(name, data), qos,
-                                     raw=True)
+            self._subs[t.name] = node.create_subscription(
+                message_type(t), t.relative, lambda data, name=t.name: self._on(name, data),
+                qos, raw=True)
         ex = SingleThreadedExecutor(context=self._ctx)
         ex.add_node(node)
 
@@ -88,6 +93,13 @@ class GraphView:
         self._thread = threading.Thread(target=spin, name='foxglove_view', daemon=True)
         self._thread.start()
         return self
+
+    def matched(self, topic: tp.Topic) -> bool:
+        """Whether a publisher of ``topic`` has been discovered (the view will receive what
+        it publishes from now on; a view that joins a running graph misses what came
+        before)."""
+        sub = self._subs.get(topic.name)
+        return sub is not None and sub.get_publisher_count() > 0
 
     def _on(self, name: str, data: bytes) -> None:
         try:
@@ -119,7 +131,7 @@ class GraphView:
 
 @contextlib.contextmanager
 def graph_view(endpoint: str | tuple[str, int] | None, domain_id: int | None = None,
-               hosts: str = 'local', out=None) -> Iterator[GraphView]:
+               hosts: str = 'local', out=None, namespace: str = '') -> Iterator[GraphView]:
     """Serve a graph's topics over the Foxglove WebSocket protocol for the ``with`` block.
 
     Parameters
@@ -133,6 +145,8 @@ def graph_view(endpoint: str | tuple[str, int] | None, domain_id: int | None = N
         ``'local'`` only: nodes in other network namespaces are out of this process's reach.
     out : file, optional
         Where the two lines (serving, and the summary at the end) go (default stdout).
+    namespace : str
+        The graph's namespace ('' : the root).
 
     Yields
     ------
@@ -156,7 +170,7 @@ def graph_view(endpoint: str | tuple[str, int] | None, domain_id: int | None = N
         did = domain_id if domain_id is not None else stack.enter_context(reserve_domain_id())
         stack.enter_context(graph_environment(did))
         view = stack.enter_context(FoxgloveView(host_port))
-        bridge = stack.enter_context(GraphView(view, did))
+        bridge = stack.enter_context(GraphView(view, did, namespace))
         print(f'foxglove: serving the run on {view.url} (ROS_DOMAIN_ID {did}); open it in '
               'Foxglove with docs/foxglove/layout.json', file=out, flush=True)
         yield bridge
