@@ -4,7 +4,7 @@
 PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PKGS := hdd_common hdd_plant hdd_controller hdd_nn hdd_bringup hdd_bag hdd_studies
+PKGS := hdd_common hdd_ros hdd_lockstep hdd_plant hdd_controller hdd_nn hdd_bringup hdd_bag hdd_studies
 STAMP := $(VENV)/.installed
 IFACE := ros2_ws/src/hdd_interfaces
 IFACE_SRC := $(wildcard $(IFACE)/msg/*.msg) $(IFACE)/CMakeLists.txt $(IFACE)/package.xml

@@ -71,7 +71,9 @@ def _peer(role: str, n: int, ts_s: float = 1e-4) -> int:
     from rclpy.node import Node
 
     from hdd_common import topics, wire
-    from hdd_common.ros import InputWaiter, create_publisher, create_subscription, stamp_of
+    from hdd_common.stamps import stamp_of
+    from hdd_ros.qos import create_publisher, create_subscription
+    from hdd_ros.waiter import InputWaiter
 
     rclpy.init()
     node = Node(f'bench_{role.replace("-", "_")}', start_parameter_services=False)
@@ -131,8 +133,9 @@ def _await_match(pub, sub, timeout_s: float = 60.0) -> None:
 def _executor_peer(node, pub, inp, ping: bool, n: int, ts_s: float) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
-    from hdd_common.ros import lockstep_qos, stamp_of
+    from hdd_common.stamps import stamp_of
     from hdd_interfaces.msg import Control, Measurement
+    from hdd_ros.qos import lockstep_qos
 
     state = {'got': None, 'stop': False}
     out = Control()

@@ -33,8 +33,9 @@ from hdd_bringup.graph import (
     reserve_domain_id,
     run_scenario,
 )
-from hdd_common import pairing, registry
+from hdd_common import registry
 from hdd_common.cli import OneLineParser
+from hdd_lockstep import pairing
 from hdd_plant.spinstand import DEMAND_KINDS, PIVOT_SCALINGS, SpinStandScenario
 from hdd_studies.analysis import format_spinstand, spinstand_metrics
 from hdd_studies.section5.cli import (

@@ -35,7 +35,9 @@ from rclpy.node import Node
 
 from hdd_common import topics as tp
 from hdd_common import wire
-from hdd_common.ros import InputWaiter, create_publisher, create_subscription, stamp_of, step_of
+from hdd_common.stamps import stamp_of, step_of
+from hdd_ros.qos import create_publisher, create_subscription
+from hdd_ros.waiter import InputWaiter
 
 FAR_STEP = 10**7
 

@@ -40,10 +40,11 @@ from hdd_common.describe import (
     nn_description,
     plant_description,
 )
-from hdd_common.ros import InputWaiter, create_publisher, create_subscription, message_type
-from hdd_common.ros import qos_for as graph_qos
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import ns_to_step, step_to_sec_nanosec
+from hdd_ros.qos import create_publisher, create_subscription, message_type
+from hdd_ros.qos import qos_for as graph_qos
+from hdd_ros.waiter import InputWaiter
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable

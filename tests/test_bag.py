@@ -16,12 +16,12 @@ from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import config_to_json, to_jsonable
-from hdd_common.ros import message_type
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns, step_to_sec_nanosec
 from hdd_nn.rbf import named_config, resolve_config
 from hdd_plant.model import PlantParams
 from hdd_plant.spinstand import SpinStandScenario
+from hdd_ros.qos import message_type
 from hdd_studies.section5.loop import simulate
 from hdd_studies.spinstand.loops import stepwise_run
 

@@ -76,7 +76,7 @@ def test_build_installs_console_scripts_and_configs(built_ws):
 
 def test_built_executables_import_the_installed_code(built_ws):
     env = dict(os.environ, **_installed_env(built_ws))
-    r = subprocess.run([sys.executable, '-c', 'import hdd_plant, hdd_common.ros; '
+    r = subprocess.run([sys.executable, '-c', 'import hdd_plant, hdd_ros.node; '
                         'print(hdd_plant.__file__)'], env=env, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr

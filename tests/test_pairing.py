@@ -1,4 +1,4 @@
-"""Pairing (hdd_common.pairing): a run nobody else can steer, and many graphs on one domain.
+"""Pairing (hdd_lockstep.pairing): a run nobody else can steer, and many graphs on one domain.
 
 A stray peer that answers first, graphs started by hand side by side in one namespace,
 graphs under namespaces on one ROS_DOMAIN_ID: a run either completes bit-equal to the
@@ -18,10 +18,11 @@ from conftest import script_command
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
 from hdd_bringup.graph import NODES, load_trace, node_command, scenario_parameters
-from hdd_common import pairing, registry, wire
+from hdd_common import registry, wire
 from hdd_common.params_yaml import write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import read_trace_csv
+from hdd_lockstep import pairing
 from hdd_studies.section5.loop import simulate
 
 SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'

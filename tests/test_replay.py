@@ -34,10 +34,10 @@ from hdd_bag.replay import (
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import to_jsonable
-from hdd_common.ros import message_type, qos_for
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_nn.rbf import named_config, resolve_config
+from hdd_ros.qos import message_type, qos_for
 from hdd_studies.section5.loop import simulate
 
 REPLAY = [PY, 'scripts/replay.py']

@@ -1,4 +1,5 @@
-"""Tests of hdd_common.ros: codec, stamps, QoS, parameters, the wait primitive, main()."""
+"""Tests of the rclpy glue (hdd_ros) and the stamps: codec, stamps, QoS, parameters, the wait
+primitive, main()."""
 
 from __future__ import annotations
 
@@ -12,9 +13,15 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from hdd_common import ros, topics, wire
-from hdd_common.stamps import step_to_ns
+from hdd_common import topics, wire
+from hdd_common.params import ParameterError, ParamSpec, core_error, require_positive_finite
+from hdd_common.stamps import header_step, set_header_stamp, stamp_of, step_of, step_to_ns
 from hdd_interfaces.msg import Control, Measurement, RunEnd
+from hdd_ros.node import LockstepNode, NodeError, run_node, shutdown
+from hdd_ros.params import declare_parameters
+from hdd_ros.qos import create_publisher, create_subscription, lockstep_qos, message_type, qos_for
+from hdd_ros.take import participant
+from hdd_ros.waiter import InputWaiter, LockstepTimeoutError
 
 # --------------------------------------------------------------------------------------------
 # Stamps, QoS, message types
@@ -24,32 +31,32 @@ from hdd_interfaces.msg import Control, Measurement, RunEnd
 @pytest.mark.parametrize('ts_s', [1e-4, 1 / 33000])
 def test_stamps_come_from_k(ts_s):
     for k in (0, 1, 9, 10, 599, 123_456, 10**7):
-        sec, ns = ros.stamp_of(k, ts_s)
+        sec, ns = stamp_of(k, ts_s)
         assert sec * 10**9 + ns == step_to_ns(k, ts_s)
-        assert ros.step_of(sec, ns, ts_s) == k
+        assert step_of(sec, ns, ts_s) == k
         m = Control()
-        ros.set_header_stamp(m.header, k, ts_s)
-        assert ros.header_step(m.header, ts_s) == k
+        set_header_stamp(m.header, k, ts_s)
+        assert header_step(m.header, ts_s) == k
 
 
 def test_qos_profiles():
-    q = ros.lockstep_qos()
+    q = lockstep_qos()
     assert q.reliability == ReliabilityPolicy.RELIABLE
     assert q.history == HistoryPolicy.KEEP_LAST and q.depth == topics.LOCKSTEP_QOS_DEPTH
     assert q.durability == DurabilityPolicy.VOLATILE
     for t in topics.LATCHED_TOPICS:
-        e = ros.qos_for(t)
+        e = qos_for(t)
         assert e.durability == DurabilityPolicy.TRANSIENT_LOCAL
         assert e.reliability == ReliabilityPolicy.RELIABLE and e.depth == 1
     for t in topics.PER_SAMPLE_TOPICS:
-        assert ros.qos_for(t) == q
+        assert qos_for(t) == q
 
 
 def test_message_types_resolve():
-    assert ros.message_type(topics.MEASUREMENT) is Measurement
-    assert ros.message_type(topics.U_LINEAR) is Control
-    assert ros.message_type(topics.CLOCK) is Clock
-    assert ros.message_type(topics.RUN_END) is RunEnd
+    assert message_type(topics.MEASUREMENT) is Measurement
+    assert message_type(topics.U_LINEAR) is Control
+    assert message_type(topics.CLOCK) is Clock
+    assert message_type(topics.RUN_END) is RunEnd
 
 
 # --------------------------------------------------------------------------------------------
@@ -57,11 +64,11 @@ def test_message_types_resolve():
 # --------------------------------------------------------------------------------------------
 
 SPECS = (
-    ros.ParamSpec('ts_s', 1e-4, 'sample period, s'),
-    ros.ParamSpec('substeps', 2, 'sub-steps'),
-    ros.ParamSpec('use_nn', False, 'with the NN'),
-    ros.ParamSpec('mode', 'full', 'a string'),
-    ros.ParamSpec('gains', (1.0, 2.0), 'an array', 'double_array'),
+    ParamSpec('ts_s', 1e-4, 'sample period, s'),
+    ParamSpec('substeps', 2, 'sub-steps'),
+    ParamSpec('use_nn', False, 'with the NN'),
+    ParamSpec('mode', 'full', 'a string'),
+    ParamSpec('gains', (1.0, 2.0), 'an array', 'double_array'),
 )
 
 
@@ -73,7 +80,7 @@ def _node(ctx, overrides) -> Node:
 def test_parameters_are_declared_with_descriptions(rclpy_context):
     node = _node(rclpy_context, {'ts_s': 2, 'gains': [3, 4], 'mode': 'none'})
     try:
-        v = ros.declare_parameters(node, SPECS)
+        v = declare_parameters(node, SPECS)
         assert v == {'ts_s': 2.0, 'substeps': 2, 'use_nn': False, 'mode': 'none',
                      'gains': (3.0, 4.0)}
         assert isinstance(v['ts_s'], float)
@@ -95,8 +102,8 @@ def test_parameters_are_declared_with_descriptions(rclpy_context):
 def test_bad_parameters_name_parameter_and_value(rclpy_context, overrides, needle):
     node = _node(rclpy_context, overrides)
     try:
-        with pytest.raises(ros.ParameterError) as info:
-            ros.declare_parameters(node, SPECS)
+        with pytest.raises(ParameterError) as info:
+            declare_parameters(node, SPECS)
         assert needle in str(info.value)
         assert '\n' not in str(info.value)
     finally:
@@ -104,20 +111,20 @@ def test_bad_parameters_name_parameter_and_value(rclpy_context, overrides, needl
 
 
 def test_core_errors_are_mapped_to_their_parameter():
-    e = ros.core_error(ValueError('ts_s must be positive, got -0.001'), {'ts_s': -0.001,
+    e = core_error(ValueError('ts_s must be positive, got -0.001'), {'ts_s': -0.001,
                                                                          's': 1.0})
     assert str(e) == 'parameter ts_s=-0.001: ts_s must be positive, got -0.001'
-    e = ros.core_error(ValueError('widths_y_um[1] must be positive, got -1.0'),
+    e = core_error(ValueError('widths_y_um[1] must be positive, got -1.0'),
                        {'widths_y_um': (1.0, -1.0)})
     assert str(e).startswith('parameter widths_y_um=(1.0, -1.0): widths_y_um[1] must')
-    assert str(ros.core_error(ValueError('something else'), {'a': 1})) == 'something else'
+    assert str(core_error(ValueError('something else'), {'a': 1})) == 'something else'
 
 
 def test_require_positive_finite():
-    ros.require_positive_finite({'a': 1.0}, 'a')
+    require_positive_finite({'a': 1.0}, 'a')
     for bad in (0.0, -1.0, math.nan, math.inf):
-        with pytest.raises(ros.ParameterError, match=f'parameter a={bad!r}'):
-            ros.require_positive_finite({'a': bad}, 'a')
+        with pytest.raises(ParameterError, match=f'parameter a={bad!r}'):
+            require_positive_finite({'a': bad}, 'a')
 
 
 # --------------------------------------------------------------------------------------------
@@ -143,9 +150,9 @@ def pair(rclpy_context):
     """Two nodes: a sender with publishers on two topics, a receiver with an InputWaiter."""
     tx = Node('tx', context=rclpy_context, start_parameter_services=False)
     rx = Node('rx', context=rclpy_context, start_parameter_services=False)
-    pubs = [ros.create_publisher(tx, t) for t in (A, B)]
-    subs = [(t, ros.create_subscription(rx, t)) for t in (A, B)]
-    waiter = ros.InputWaiter(rx, subs)
+    pubs = [create_publisher(tx, t) for t in (A, B)]
+    subs = [(t, create_subscription(rx, t)) for t in (A, B)]
+    waiter = InputWaiter(rx, subs)
     _matched(pubs, [s for _, s in subs])
     try:
         yield pubs, waiter, tx
@@ -158,7 +165,7 @@ def pair(rclpy_context):
 def _u(k: int, value: float, frame_id: str = '') -> bytes:
     if frame_id:
         return wire.CONTROL.hello(frame_id, 0, value)
-    return wire.CONTROL.encode(*ros.stamp_of(k, 1e-4), value)
+    return wire.CONTROL.encode(*stamp_of(k, 1e-4), value)
 
 
 def test_wait_stamped_ignores_stale_future_and_duplicate(pair):
@@ -167,11 +174,11 @@ def test_wait_stamped_ignores_stale_future_and_duplicate(pair):
     for buf in (_u(k - 1, -1.0), _u(k + 1, -2.0), _u(0, 0.0, 'run'), _u(k, 7.0), _u(k, -3.0)):
         pa.publish(buf)
     pb.publish(_u(k, 8.0))
-    got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4), 1: ros.stamp_of(k, 1e-4)}, 10.0, k)
+    got = waiter.wait_stamped({0: stamp_of(k, 1e-4), 1: stamp_of(k, 1e-4)}, 10.0, k)
     assert got[0].u_v == 7.0 and got[1].u_v == 8.0
     # Whatever else is still queued is taken by the next wait: counted, never applied.
-    with pytest.raises(ros.LockstepTimeoutError):
-        waiter.wait_stamped({0: ros.stamp_of(k + 5, 1e-4)}, 1.0, k + 5)
+    with pytest.raises(LockstepTimeoutError):
+        waiter.wait_stamped({0: stamp_of(k + 5, 1e-4)}, 1.0, k + 5)
     assert waiter.ignored == {'/test/a': 3, '/test/b': 0}
     assert waiter.late_hellos == 1
 
@@ -180,10 +187,10 @@ def test_malformed_messages_of_the_pinned_publisher_are_counted_never_applied(pa
     (pa, _pb), waiter, _tx = pair
     k = 9
     for buf in (_u(k, math.nan), _u(k, 1.0)[:10], b'', _u(k, math.inf),
-                wire.CONTROL.encode(*ros.stamp_of(k, 1e-4), 1.0, frame_id='junk'),
+                wire.CONTROL.encode(*stamp_of(k, 1e-4), 1.0, frame_id='junk'),
                 _u(k, 4.0)):
         pa.publish(buf)
-    got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4)}, 10.0, k)
+    got = waiter.wait_stamped({0: stamp_of(k, 1e-4)}, 10.0, k)
     assert got[0].u_v == 4.0
     assert waiter.malformed['/test/a'] == 5
 
@@ -192,7 +199,7 @@ def test_a_pinned_input_ignores_every_other_publisher(pair, rclpy_context):
     (pa, _pb), waiter, tx = pair
     rogue = Node('rogue', context=rclpy_context, start_parameter_services=False)
     try:
-        pr = ros.create_publisher(rogue, A)
+        pr = create_publisher(rogue, A)
         _matched([pr], [waiter._subs[0]])
         pa.publish(_u(0, 0.0, 'run'))
         end = time.monotonic() + 10
@@ -200,16 +207,16 @@ def test_a_pinned_input_ignores_every_other_publisher(pair, rclpy_context):
             assert time.monotonic() < end
             time.sleep(0.01)
         waiter.pins[0] = r[1]
-        assert ros.participant(r[1]) == ros.participant(r[1][:12] + bytes(4))
+        assert participant(r[1]) == participant(r[1][:12] + bytes(4))
         k = 3
         for _ in range(5):
             pr.publish(_u(k, 5.0))
         pr.publish(b'\x00\x01')  # not even decodable: still only "foreign"
         pa.publish(_u(k, 1.0))
-        got = waiter.wait_stamped({0: ros.stamp_of(k, 1e-4)}, 10.0, k)
+        got = waiter.wait_stamped({0: stamp_of(k, 1e-4)}, 10.0, k)
         assert got[0].u_v == 1.0
-        with pytest.raises(ros.LockstepTimeoutError):
-            waiter.wait_stamped({0: ros.stamp_of(k + 1, 1e-4)}, 0.5, k + 1)
+        with pytest.raises(LockstepTimeoutError):
+            waiter.wait_stamped({0: stamp_of(k + 1, 1e-4)}, 0.5, k + 1)
         assert waiter.foreign['/test/a'] == 6 and waiter.malformed['/test/a'] == 0
     finally:
         rogue.destroy_node()
@@ -219,8 +226,8 @@ def test_wait_stamped_times_out_naming_topic_and_step(pair):
     (pa, _pb), waiter, _tx = pair
     pa.publish(_u(3, 1.0))
     t0 = time.monotonic()
-    with pytest.raises(ros.LockstepTimeoutError) as info:
-        waiter.wait_stamped({0: ros.stamp_of(3, 1e-4), 1: ros.stamp_of(3, 1e-4)}, 0.5, 3)
+    with pytest.raises(LockstepTimeoutError) as info:
+        waiter.wait_stamped({0: stamp_of(3, 1e-4), 1: stamp_of(3, 1e-4)}, 0.5, 3)
     assert time.monotonic() - t0 >= 0.5
     assert info.value.topics == ('/test/b',) and info.value.step == 3
     assert str(info.value) == ('timeout: no message on /test/b for step 3 within 0.5 s '
@@ -234,7 +241,7 @@ def test_wait_stamped_hands_other_topics_to_a_callback(pair):
     pa.publish(_u(4, 1.0))
     end = time.monotonic() + 10
     while not seen and time.monotonic() < end:
-        got = waiter.wait_stamped({0: ros.stamp_of(4, 1e-4)}, 10.0, 4,
+        got = waiter.wait_stamped({0: stamp_of(4, 1e-4)}, 10.0, 4,
                                   on_message=lambda i, f: seen.append((i, f.u_v)))
         assert got[0].u_v == 1.0
         if not seen:
@@ -247,7 +254,7 @@ def test_wait_stamped_hands_other_topics_to_a_callback(pair):
 # --------------------------------------------------------------------------------------------
 
 
-class _Node(ros.LockstepNode):
+class _Node(LockstepNode):
     outcome = 'ok'
 
     def __init__(self) -> None:
@@ -255,12 +262,12 @@ class _Node(ros.LockstepNode):
 
     def configure(self) -> None:
         if self.outcome == 'param':
-            raise ros.ParameterError('parameter x=-1.0: must be positive and finite')
+            raise ParameterError('parameter x=-1.0: must be positive and finite')
         self.pub = self.create_publisher(Control, '/test/out', 1)
 
     def run(self) -> int:
         if self.outcome == 'fail':
-            raise ros.NodeError('the plant is gone')
+            raise NodeError('the plant is gone')
         return 0
 
 
@@ -271,7 +278,7 @@ class _Node(ros.LockstepNode):
 ])
 def test_run_node_exit_codes(ros_domain, capsys, monkeypatch, outcome, code, line):
     monkeypatch.setattr(_Node, 'outcome', outcome)
-    assert ros.run_node(_Node, 'wrapper_test', ['x']) == code
+    assert run_node(_Node, 'wrapper_test', ['x']) == code
     assert capsys.readouterr().err == line
     assert not rclpy.ok()
 
@@ -299,7 +306,7 @@ def test_shutdown_guard_ends_a_hung_teardown(tmp_path, ros_domain, case):
         import ctypes, time
         import rclpy
         from rclpy.node import Node
-        from hdd_common import ros
+        from hdd_ros.node import shutdown
 
         rclpy.init()
         node = Node('stuck', start_parameter_services=False)
@@ -308,7 +315,7 @@ def test_shutdown_guard_ends_a_hung_teardown(tmp_path, ros_domain, case):
         else:
             ctx = node.context
             ctx.destroy = lambda: {hang}
-        ros.shutdown(node, 'stuck', 3, grace_s=0.5)
+        shutdown(node, 'stuck', 3, grace_s=0.5)
     '''))
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
@@ -327,9 +334,8 @@ def test_shutdown_guard_ends_a_hung_teardown(tmp_path, ros_domain, case):
 def test_shutdown_guard_is_silent_on_a_normal_teardown():
     import rclpy
 
-    from hdd_common import ros
 
     ctx_node = None
     rclpy.init()
-    ros.shutdown(ctx_node, 'quiet', 0, grace_s=30.0)
+    shutdown(ctx_node, 'quiet', 0, grace_s=30.0)
     assert not rclpy.ok()

@@ -61,7 +61,7 @@ class GraphView:
         from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
-        from hdd_common.ros import message_type, qos_for
+        from hdd_ros.qos import message_type, qos_for
 
         self._ctx = Context()
         rclpy.init(context=self._ctx, domain_id=self.domain_id,

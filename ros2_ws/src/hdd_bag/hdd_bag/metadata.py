@@ -54,7 +54,7 @@ RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'collision',
 """``complete``: the run end arrived and every sample is in the bag; ``interrupted``: SIGINT or
 SIGTERM; ``timeout``: nothing arrived for the recorder's timeout; ``plant_lost``: the plant's
 publisher vanished; ``collision``: the plant stopped the run because a second peer answered it
-(``hdd_common.pairing``); ``error``: the recording (or a replay drive) failed; the bag is still
+(``hdd_lockstep.pairing``); ``error``: the recording (or a replay drive) failed; the bag is still
 finalised, and the analysis refuses it; ``recovered``: rebuilt by :func:`recover_bag` from an
 unfinished bag (``samples``: those whose every message survived)."""
 

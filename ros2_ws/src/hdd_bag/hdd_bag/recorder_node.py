@@ -77,7 +77,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from hdd_bag import bag as hbag
-from hdd_common import pairing, registry, wire
+from hdd_common import registry, wire
 from hdd_common import topics as tp
 from hdd_common.describe import (
     RunDescription,
@@ -86,24 +86,17 @@ from hdd_common.describe import (
     run_description,
 )
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from hdd_common.params import ParameterError, ParamSpec, require, require_positive_finite
 from hdd_common.params_yaml import ros_overrides
-from hdd_common.ros import (
-    InputWaiter,
-    ParameterError,
-    ParamSpec,
-    check_params_files,
-    check_token_param,
-    create_publisher,
-    create_subscription,
-    declare_parameters,
-    participant,
-    qos_for,
-    require,
-    require_positive_finite,
-    shutdown,
-)
 from hdd_common.scenario import DISTURBANCES
 from hdd_common.stamps import step_to_sec_nanosec
+from hdd_lockstep import pairing
+from hdd_lockstep.pairing import check_token_param
+from hdd_ros.node import shutdown
+from hdd_ros.params import check_params_files, declare_parameters
+from hdd_ros.qos import create_publisher, create_subscription, qos_for
+from hdd_ros.take import participant
+from hdd_ros.waiter import InputWaiter
 
 PEER_TOPICS = tuple(t for t in tp.SAMPLE_ORDER if t.publisher in ('controller', 'nn'))
 """Per-sample outputs of the controller and the NN: each answers the plant's hello and is
@@ -193,7 +186,7 @@ def recorder_command(bag_path: str | Path, scenario: Any = None, nn_config: Any 
         Interpreter (default ``sys.executable``).
     run_token : str, optional
         Record only the run paired by this token (default: the node's,
-        :data:`hdd_common.pairing.TOKEN_ENV`).
+        :data:`hdd_lockstep.pairing.TOKEN_ENV`).
     namespace : str
         The graph's namespace (``-r __ns:=NS``; '' : the root).
     **storage

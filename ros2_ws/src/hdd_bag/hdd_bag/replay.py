@@ -67,7 +67,7 @@ import numpy as np
 from hdd_bag import bag as hbag
 from hdd_bag.foxglove_view import FoxgloveView, ViewError, parse_endpoint
 from hdd_bringup.processes import die_with, stop_groups
-from hdd_common import pairing, registry, wire
+from hdd_common import registry, wire
 from hdd_common import topics as tp
 from hdd_common.describe import (
     config_to_json,
@@ -77,6 +77,7 @@ from hdd_common.describe import (
 )
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
 from hdd_common.stamps import NS_PER_S, ns_to_step, step_to_ns, step_to_sec_nanosec
+from hdd_lockstep import pairing
 
 SAMPLE_ORDER = tp.SAMPLE_ORDER  # a sample's messages, as the plant and its peers publish them
 DEFAULT_TOPICS = tuple(t.name for t in (*SAMPLE_ORDER, tp.RUN_END) if t is not tp.RECORDER_ACK)
@@ -252,7 +253,7 @@ def _init(args=None):
 
 
 def _publishers(node, names: Iterable[str]) -> dict[str, object]:
-    from hdd_common.ros import create_publisher
+    from hdd_ros.qos import create_publisher
 
     return {n: create_publisher(node, hbag.TOPICS_BY_NAME[n]) for n in names}
 
@@ -638,14 +639,10 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
     from rclpy.logging import LoggingSeverity
     from rclpy.node import Node
 
-    from hdd_common.ros import (
-        InputWaiter,
-        LockstepTimeoutError,
-        NodeError,
-        create_publisher,
-        create_subscription,
-        participant,
-    )
+    from hdd_ros.node import NodeError
+    from hdd_ros.qos import create_publisher, create_subscription
+    from hdd_ros.take import participant
+    from hdd_ros.waiter import InputWaiter, LockstepTimeoutError
 
     src = hbag.read_bag(path, topics=[tp.U_NN.name, tp.NN_STATE.name])
     sc = src.scenario
@@ -816,7 +813,7 @@ def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes]
     ``known`` (``--use-running-node``) keep the master's rule: the first answer pins, a
     second publisher answering the run is a collision.
     """
-    from hdd_common.ros import LockstepMaster
+    from hdd_lockstep.master import LockstepMaster
 
     return LockstepMaster(node, [tp.U_NN, tp.NN_STATE], run_id=run_id, description=description,
                           pinned=known, token=token)
@@ -851,7 +848,7 @@ def _own_publishers(node, node_name: str, proc: subprocess.Popen,
 
 def _nn_description(waiter, run_id: str, part: bytes, deadline: float):
     """``(frame, bytes)`` of the NN description of ``run_id`` from participant ``part``."""
-    from hdd_common.ros import participant
+    from hdd_ros.take import participant
 
     while True:
         while (r := waiter.take_raw(0)) is not None:

@@ -38,11 +38,12 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from hdd_bringup.processes import die_with, stop_groups
-from hdd_common import pairing, registry
+from hdd_common import registry
 from hdd_common.describe import new_run_id
 from hdd_common.params_yaml import ros_overrides, write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import Trace, load_trace_npz
+from hdd_lockstep import pairing
 from hdd_nn.params_files import FILES as TABLE2_FILES
 from hdd_plant.spinstand import SpinStandScenario
 
@@ -469,7 +470,7 @@ def scenario_parameters(scenario: Scenario, *, substeps: int | None = None,
     peers wait longer for the plant than the plant waits for them, so that a dead peer is
     reported by the plant (naming topic and step) before a peer gives up on the silent plant.
     With ``run_id`` the plant announces that id and the peers join that run only; with
-    ``run_token`` every node is paired by it (:mod:`hdd_common.pairing`).
+    ``run_token`` every node is paired by it (:mod:`hdd_lockstep.pairing`).
     """
     use_nn = scenario.nn != 'off'
     peer_timeout_s = peer_timeout(timeout_s)
@@ -601,8 +602,8 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         The controller kind (default: the plant model's, see :func:`scenario_parameters`).
     run_token : str, optional
         The run token every node is paired by (default: a fresh one,
-        :func:`hdd_common.pairing.new_token`); the processes of ``extra`` get it as the
-        environment variable :data:`hdd_common.pairing.TOKEN_ENV`, their ``run_token``
+        :func:`hdd_lockstep.pairing.new_token`); the processes of ``extra`` get it as the
+        environment variable :data:`hdd_lockstep.pairing.TOKEN_ENV`, their ``run_token``
         default. ``''`` pairs the run without a token (as nodes started by hand).
     namespace : str
         Run the whole graph under this namespace (``/drive1``; the processes of ``extra``

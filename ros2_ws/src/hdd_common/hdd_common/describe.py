@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from hdd_common.pairing import check_token
 from hdd_common.registry import LEGACY_COMPENSATOR
 
 
@@ -61,20 +60,6 @@ def scenario_line(sc: Any) -> str:
 
 def _nan_if_none(v: float | None) -> float:
     return math.nan if v is None else float(v)
-
-
-def description_token(frame: Any) -> str:
-    """The run token a description frame carries in its ``header.frame_id`` ('' for none,
-    or for a ``frame_id`` that is no token: a description is untrusted input).
-
-    Every description of a run paired by a token (:mod:`hdd_common.pairing`) carries it there,
-    so that its JSON fields stay exactly the configuration they describe.
-    """
-    token = getattr(frame, 'frame_id', '')
-    try:
-        return check_token(token)
-    except ValueError:
-        return ''
 
 
 def plant_description(model: str, scenario: Any, plant_params: Any, *, use_nn: bool,
@@ -170,7 +155,8 @@ class RunDescription:
     nn_config : dict or None
         Every field of the add-on's configuration (None: no NN in the run).
     run_token : str
-        The run token the plant announced ('' : a run paired without one).
+        The run token the plant announced in its description's ``header.frame_id`` ('' : a
+        run paired without one; ``hdd_lockstep.pairing``).
     """
 
     run_id: str
@@ -197,4 +183,4 @@ def run_description(plant: Any, controller: Any = None, nn: Any = None) -> RunDe
         scenario=json.loads(plant.scenario_json),
         plant_params=json.loads(plant.plant_params_json),
         controller=ctrl, nn_config=json.loads(nn.config_json) if nn is not None else None,
-        run_token=description_token(plant))
+        run_token=getattr(plant, 'frame_id', ''))

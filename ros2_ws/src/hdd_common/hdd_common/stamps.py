@@ -6,6 +6,8 @@ accumulated floating-point additions, and a receiver recovers k exactly from the
 
 from __future__ import annotations
 
+from typing import Any
+
 NS_PER_S = 1_000_000_000
 
 
@@ -74,3 +76,25 @@ def check_n_samples(duration_s: float, ts_s: float) -> int:
                          f'to {MAX_SAMPLES:,} samples ({MAX_SAMPLES * ts_s:g} s at ts_s '
                          f'{ts_s:g})')
     return n
+
+
+def stamp_of(k: int, ts_s: float) -> tuple[int, int]:
+    """``(sec, nanosec)`` of sample ``k``: t_k from the integer k, never accumulated."""
+    return step_to_sec_nanosec(k, ts_s)
+
+
+def step_of(sec: int, nanosec: int, ts_s: float) -> int:
+    """Sample index of a stamp (inverse of :func:`stamp_of`)."""
+    return sec_nanosec_to_step(sec, nanosec, ts_s)
+
+
+def set_header_stamp(header: Any, k: int, ts_s: float) -> None:
+    """Set ``header.stamp`` of a message object to t_k."""
+    header.stamp.sec, header.stamp.nanosec = stamp_of(k, ts_s)
+
+
+def header_step(header: Any, ts_s: float) -> int:
+    """Sample index of a message object's ``header.stamp``."""
+    return step_of(header.stamp.sec, header.stamp.nanosec, ts_s)
+
+

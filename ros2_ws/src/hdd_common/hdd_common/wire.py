@@ -31,7 +31,7 @@ ENCAPSULATION_LE = b'\x00\x01\x00\x00'  # CDR little endian, no options
 
 HELLO_PREFIX = 'hello/'
 """``header.frame_id`` of a start-handshake probe or answer: ``'hello/<run id>'``, or
-``'hello/<run id>/<run token>'`` for a run paired by a token (:mod:`hdd_common.pairing`)."""
+``'hello/<run id>/<run token>'`` for a run paired by a token (:mod:`hdd_lockstep.pairing`)."""
 
 HELLO_SEC = -1
 """``header.stamp.sec`` of a hello: before t_0, never the stamp of a sample."""

@@ -20,16 +20,11 @@ import sys
 
 from hdd_common import registry, topics, wire
 from hdd_common.describe import controller_description
-from hdd_common.ros import (
-    NodeError,
-    ParamSpec,
-    ReactiveNode,
-    core_error,
-    declare_parameters,
-    declare_part,
-    run_node,
-)
+from hdd_common.params import ParamSpec, core_error
 from hdd_controller.linear import PidParams
+from hdd_lockstep.reactive import ReactiveNode
+from hdd_ros.node import NodeError, run_node
+from hdd_ros.params import declare_parameters, declare_part
 
 NODE_NAME = 'controller'
 

@@ -24,18 +24,16 @@ from typing import Any
 
 from hdd_common import registry, topics, wire
 from hdd_common.describe import nn_description
-from hdd_common.ros import (
-    NodeError,
+from hdd_common.params import (
     ParameterError,
     ParamSpec,
-    ReactiveNode,
     core_error,
-    declare_parameters,
-    declare_part,
     require,
     require_positive_finite,
-    run_node,
 )
+from hdd_lockstep.reactive import ReactiveNode
+from hdd_ros.node import NodeError, run_node
+from hdd_ros.params import declare_parameters, declare_part
 
 NODE_NAME = 'nn'
 CUSTOM = 'custom'

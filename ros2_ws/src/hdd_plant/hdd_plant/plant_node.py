@@ -37,27 +37,18 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_common import pairing, registry, topics, wire
+from hdd_common import registry, topics, wire
 from hdd_common.describe import new_run_id, plant_description, scenario_line
 from hdd_common.exits import EXIT_OK
-from hdd_common.ros import (
-    LockstepMaster,
-    LockstepNode,
-    NodeError,
-    ParameterError,
-    ParamSpec,
-    check_token_param,
-    core_error,
-    create_publisher,
-    declare_parameters,
-    declare_part,
-    require_positive_finite,
-    run_node,
-    stamp_of,
-    step_of,
-)
-from hdd_common.stamps import step_to_ns
+from hdd_common.params import ParameterError, ParamSpec, core_error, require_positive_finite
+from hdd_common.stamps import stamp_of, step_of, step_to_ns
 from hdd_common.trace import TraceWriter
+from hdd_lockstep import pairing
+from hdd_lockstep.master import LockstepMaster
+from hdd_lockstep.pairing import check_token_param
+from hdd_ros.node import LockstepNode, NodeError, run_node
+from hdd_ros.params import declare_parameters, declare_part
+from hdd_ros.qos import create_publisher
 
 NODE_NAME = 'plant'
 
@@ -85,7 +76,7 @@ RUN_PARAMS = (
     ParamSpec('run_token', pairing.default_token(),
               'pair the run by this token: only peers with it are taken (default: the '
               f'environment variable {pairing.TOKEN_ENV}); empty: the first answer per input, '
-              'and any second one is a collision (hdd_common.pairing)'),
+              'and any second one is a collision (hdd_lockstep.pairing)'),
     ParamSpec('record_weights', False,
               'with use_nn and trace_path: also collect /hdd/nn_state (w(k) and f_hat(k)) '
               'for the trace; otherwise f_hat(k) = -u_NL(k), its definition, and no weights'),

@@ -13,8 +13,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from hdd_bag import bag as hbag
-from hdd_common import pairing
 from hdd_common.scenario import StepScenario
+from hdd_lockstep import pairing
 from hdd_studies.analysis import bag_metrics, plot_bags
 from hdd_studies.plots import TRANSIENT_MS, case_of
 
@@ -134,7 +134,7 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
         The run's id (default a fresh one), given to every node and the recorder.
     run_token : str, optional
         The run token that pairs every node and the recorder (default a fresh one;
-        :mod:`hdd_common.pairing`).
+        :mod:`hdd_lockstep.pairing`).
     namespace : str
         The namespace of the whole graph, recorder included ('' : the root).
     **graph_kw

@@ -22,8 +22,12 @@ from __future__ import annotations
 import os
 import re
 import secrets
+from typing import Any
 
-__all__ = ['TOKEN_ENV', 'check_token', 'default_token', 'new_token', 'token_matches']
+from hdd_common.params import ParameterError
+
+__all__ = ['TOKEN_ENV', 'check_token', 'check_token_param', 'default_token', 'description_token',
+           'new_token', 'token_matches']
 
 TOKEN_ENV = 'HDD_SERVO_RUN_TOKEN'
 """Environment variable that gives every node of a shell its ``run_token`` default."""
@@ -59,3 +63,27 @@ def token_matches(mine: str, theirs: str) -> bool:
     """Whether a hello or description carrying ``theirs`` belongs to a run paired by
     ``mine`` (both empty: a by-hand run)."""
     return mine == theirs
+
+
+def description_token(frame: Any) -> str:
+    """The run token a description frame carries in its ``header.frame_id`` ('' for none,
+    or for a ``frame_id`` that is no token: a description is untrusted input).
+
+    Every description of a run paired by a token carries it there, so that its JSON fields
+    stay exactly the configuration they describe.
+    """
+    token = getattr(frame, 'frame_id', '')
+    try:
+        return check_token(token)
+    except ValueError:
+        return ''
+
+
+def check_token_param(token: str, name: str = 'run_token') -> str:
+    """A ``run_token`` parameter value, checked (:func:`hdd_lockstep.pairing.check_token`)."""
+    try:
+        return check_token(token)
+    except ValueError as exc:
+        raise ParameterError(f'parameter {name}={token!r}: {exc}') from None
+
+
