@@ -11,16 +11,9 @@ from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.stamps import NS_PER_S
 
-TOPICS_BY_NAME = {t.name: t for t in tp.ALL_TOPICS}
+TOPICS_BY_NAME = tp.BY_NAME
+per_sample_topics = tp.per_sample_topics  # the bag's record of the run's topics
 TYPES = {t.type for t in tp.ALL_TOPICS}
-
-
-def per_sample_topics(nn: bool) -> tuple[tp.Topic, ...]:
-    """Per-sample topics a run produces: all of :data:`hdd_common.topics.PER_SAMPLE_TOPICS`
-    with the NN, without the NN's (``u_nn``, ``nn_state``) when the add-on is off."""
-    if nn:
-        return tp.PER_SAMPLE_TOPICS
-    return tuple(t for t in tp.PER_SAMPLE_TOPICS if t.publisher != 'nn')
 
 
 def decode(topic_name: str, data: bytes | memoryview):

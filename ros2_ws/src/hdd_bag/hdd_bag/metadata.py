@@ -37,6 +37,7 @@ from typing import Any
 
 from hdd_bag.errors import BagReadError, one_line, unfinished_error
 from hdd_common import registry
+from hdd_common import topics as tp
 from hdd_common.describe import RunDescription, to_jsonable
 
 BAG_FORMAT = 'hdd_servo/2'
@@ -62,7 +63,7 @@ REPLAY_MODEL = 'replay'
 """``plant_model`` of an open-loop add-on drive (``replay.py --drive nn``), whose y is another
 run's; every other bag's is a registered plant model."""
 
-COUNT_KINDS = ('ignored', 'foreign', 'malformed')
+COUNT_KINDS = tp.COUNT_KINDS
 
 
 

@@ -98,6 +98,8 @@ DESCRIPTION_TOPICS = (PLANT_DESCRIPTION, CONTROLLER_DESCRIPTION, NN_DESCRIPTION)
 LATCHED_TOPICS = (RUN_END, *DESCRIPTION_TOPICS)
 """Reliable, transient local: a node that subscribes late still gets the last message."""
 ALL_TOPICS = (*PER_SAMPLE_TOPICS, RUN_END, RECORDER_ACK, *DESCRIPTION_TOPICS)
+BY_NAME = {t.name: t for t in ALL_TOPICS}
+"""Every topic of the graph by its root name."""
 SAMPLE_ORDER = (MEASUREMENT, CLOCK, PLANT_TRUTH, U_LINEAR, U_NN, NN_STATE, RECORDER_ACK)
 """The per-sample topics (and the recorder's ack) in the order they are published within one
 sample: the plant's, then the controller's, the NN's, the recorder's (a replay keeps it)."""
@@ -112,3 +114,17 @@ LOCKSTEP_QOS_DEPTH = 100
 # peer's sample out of the history before it is taken (seen: a loop stalled on a sample
 # evicted by 100 messages of a rogue arriving within one sample period).
 LOCKSTEP_READER_DEPTH = 1000
+
+
+COUNT_KINDS = ('ignored', 'foreign', 'malformed')
+"""What becomes of a message that is never used: ``ignored`` (of the run's own publisher, but
+stale, repeated or beyond the run), ``foreign`` (of another publisher), ``malformed`` (does not
+decode, or non-finite numbers, or an unknown ``frame_id``)."""
+
+
+def per_sample_topics(nn: bool) -> tuple[Topic, ...]:
+    """Per-sample topics a run produces: all of :data:`PER_SAMPLE_TOPICS` with the NN, without
+    the NN's (``u_nn``, ``nn_state``) when the add-on is off."""
+    if nn:
+        return PER_SAMPLE_TOPICS
+    return tuple(t for t in PER_SAMPLE_TOPICS if t.publisher != 'nn')
