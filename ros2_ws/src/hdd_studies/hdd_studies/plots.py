@@ -142,10 +142,29 @@ def step_figure(curves: Sequence[Curve], path: str | Path, *, title: str | None 
     Path
         ``path``.
     """
-    fig = build_step_figure(curves, title=title, transient_ms=transient_ms)
+    return save_figure(build_step_figure(curves, title=title, transient_ms=transient_ms), path)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Write a figure to ``path`` (its suffix picks the format) and close it, even on error.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (closed afterwards).
+    path : path-like
+        Figure file (.png, .pdf or .svg).
+    dpi : int
+        Resolution of a raster file.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     path = Path(path)
     try:
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=dpi)
     finally:
         plt.close(fig)
     return path
@@ -157,12 +176,8 @@ def build_step_figure(curves: Sequence[Curve], *, title: str | None = None,
 
     Parameters
     ----------
-    curves : sequence of Curve
-        The runs to overlay.
-    title : str, optional
-        Figure title (default: the step heights).
-    transient_ms : float
-        Span of the left-hand panels after the step time, ms.
+    curves, title, transient_ms
+        As for :func:`step_figure`.
 
     Returns
     -------
