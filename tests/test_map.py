@@ -50,22 +50,36 @@ def test_section5_cells_are_the_single_runs():
         assert perf['overshoot'][0, j] == pytest.approx(m['overshoot'], abs=1e-9)
 
 
-def test_map_cli_writes_figures_and_json(tmp_path):
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[1] / 'scripts' / 'map.py'
-    spec = importlib.util.spec_from_file_location('map_script', path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_make_maps_writes_figures_and_json(tmp_path):
+    from hdd_studies.design.map_figure import make_maps
+
     out = tmp_path / 'maps'
-    assert mod.main(['--loop', 'section6', '--nn', 'table2-node5', '--grid', '3', '--out',
-                     str(out), '--json', str(tmp_path / 'm.json')]) == 0
+    run = make_maps('section6', 'table2-node5', 3, out, tmp_path / 'm.json')
     doc = json.loads((tmp_path / 'm.json').read_text())
+    assert doc == json.loads(json.dumps(run.doc))
     assert len(doc['certified']) == 3 and len(doc['bandwidth_3db_hz'][0]) == 3
     pngs = sorted(p.name for p in out.glob('*.png'))
-    assert len(pngs) == 3
+    assert len(pngs) == 3 and pngs == sorted(p.name for p in run.figures)
     assert all((out / p).read_bytes()[:4] == b'\x89PNG' for p in pngs)
-    with pytest.raises(SystemExit) as exc:
-        mod.main(['--loop', 'section6', '--nn', 'table2-node5', '--grid', '1', '--out',
-                  str(out)])
-    assert exc.value.code == 2
+    assert run.summary().startswith('section6 / table2-node5: 3 x 3 cells in ')
+    with pytest.raises(ValueError, match='grid'):
+        make_maps('section6', 'table2-node5', 1, out)
+
+
+def test_map_cli_is_a_front_end_that_refuses_a_bad_grid(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    script = [sys.executable, str(REPO / 'scripts' / 'map.py'), '--loop', 'section6', '--nn',
+              'table2-node5', '--out', str(tmp_path / 'maps')]
+    ok = subprocess.run([*script, '--grid', '2', '--json', str(tmp_path / 'm.json')],
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.startswith('section6 / table2-node5: 2 x 2 cells in ')
+    assert len(json.loads((tmp_path / 'm.json').read_text())['certified']) == 2
+    assert len(list((tmp_path / 'maps').glob('*.png'))) == 3
+    bad = subprocess.run([*script, '--grid', '1'], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].endswith("--grid must lie in 2..400, got '1'")
