@@ -412,11 +412,12 @@ def test_run_graph_stops_every_process_on_a_signal(clean_env, tmp_path, sig):
                          text=True, start_new_session=True)
     try:
         end = time.monotonic() + 180
-        while time.monotonic() < end:
+        while True:  # until the loop runs: the signal must land mid-run, not in the handshake
             err = logs / 'plant.err'
             if err.exists() and 'step 0' in err.read_text(errors='replace'):
                 break
             assert p.poll() is None, p.communicate()
+            assert time.monotonic() < end, 'the plant did not reach step 0 within 180 s'
             time.sleep(0.05)
         params = (logs / 'params.yaml').read_text()
         assert 'use_nn: true' in params
@@ -426,6 +427,7 @@ def test_run_graph_stops_every_process_on_a_signal(clean_env, tmp_path, sig):
         out, err = p.communicate(timeout=120)
         assert p.returncode == 130, err
         assert 'interrupted' in err
+        assert 'plant: interrupted at step ' in (logs / 'plant.err').read_text()  # mid-run
         assert _graph_processes(domain) == []
     finally:
         if p.poll() is None:
@@ -441,11 +443,12 @@ def test_nodes_of_a_killed_orchestrator_stop(clean_env, tmp_path):
                          text=True)
     try:
         end = time.monotonic() + 180
-        while time.monotonic() < end:
+        while True:
             err = logs / 'plant.err'
             if err.exists() and 'step 0' in err.read_text(errors='replace'):
                 break
             assert p.poll() is None, p.communicate()
+            assert time.monotonic() < end, 'the plant did not reach step 0 within 180 s'
             time.sleep(0.05)
         domain = int((logs / 'domain_id').read_text().split()[0])
         assert len(_graph_processes(domain)) == 3

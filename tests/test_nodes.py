@@ -228,7 +228,8 @@ def test_waiting_node_exits_on_signal(ros_domain, sig):
     try:
         deadline = time.monotonic() + 60
         line = ''
-        while 'waiting for the plant' not in line and time.monotonic() < deadline:
+        while 'waiting for the plant' not in line:
+            assert time.monotonic() < deadline and p.poll() is None, 'no waiting line'
             line = p.stderr.readline()
         p.send_signal(sig)
         assert p.wait(timeout=30) == 130
