@@ -577,6 +577,26 @@ def _spinstand_readings(results: Sequence[Result]) -> str:
         'adaptation after step (ms)', 'largest peak change (dB)'], rows), results, after)
 
 
+@table('spinstand-counts')
+def _spinstand_counts(results: Sequence[Result]) -> str:
+    """docs/spinstand.md: what the reduced run counts of the non-default readings give."""
+    (res,) = results
+    rows = []
+    for reading, s in res.data['readings'].items():
+        cs = s['configs']
+        n = s['step_runs'] // len(cs)
+        width = [cs[c]['step_envelope_width_um'] * 1e3 for c in ADDONS]
+        rows.append([f'`{reading}`', str(n), _rng(width),
+                     _f(max(width) / (4.0 * math.sqrt(n)), 2),
+                     _rng(abs(cs[c]['step_steady_state_error_um']) * 1e3 for c in ADDONS),
+                     _f(cs['linear']['fft_830hz_db'], 2)])
+    return _block(_table(['reading', 'step runs per configuration',
+                          'step envelope width with the add-on (nm)',
+                          "the mean's standard error, about (nm)",
+                          '\\|steady-state error\\| with the add-on (nm)',
+                          "linear loop's 830 Hz line (dB)"], rows), results)
+
+
 _VARIANT_NAMES = {'documented': "as documented ('torque', PES)",
                   'volt': "'volt' scaling",
                   'ldv': 'controller input in LDV volts (the add-on in um)',
@@ -608,7 +628,7 @@ def _spinstand_sensitivity(results: Sequence[Result]) -> str:
 
 @table('spinstand-ldv')
 def _spinstand_ldv(results: Sequence[Result]) -> str:
-    """docs/spinstand.md: the two things called LDV, side by side, from one run."""
+    """docs/spinstand.md: the two things tied to the LDV, side by side, from one run."""
     (res,) = results
     data = res.data
     sens = data['sensitivity']
@@ -616,23 +636,26 @@ def _spinstand_ldv(results: Sequence[Result]) -> str:
     cfg = data['config']
     study = (f"'{cfg['pivot_scaling']}', {cfg['measurement'].upper()} measurement, track bias "
              'and drift')
-
-    def imp(cs: dict) -> str:
-        return ' / '.join(_f(cs[c]['er_improvement_10hz_db']) for c in configs)
-
     lit, ldv = data['readings']['literal']['configs'], data['readings']['ldv']['configs']
+    doc, volts = sens['documented']['configs'], sens['ldv']['configs']
+
+    def row(name: str, what: str, ratio: str, setting: str, cs: dict) -> list[str]:
+        return [name, what, ratio, setting,
+                ' / '.join(_f(cs[c]['er_improvement_10hz_db']) for c in configs),
+                _f(cs['linear']['er_10hz_db'])]
+
     rows = [
-        ['reading `literal` (the default)', 'nothing', '1 x', study, imp(lit)],
-        ['reading `ldv` (`INPUT_UNITS`: `ldv-volt`)',
-         "the controller's input, Table 1's widths (9.70, 17.6 um) and Gamma (per V)",
-         '1 x', study, imp(ldv)],
-        ['sensitivity baseline `documented`', 'nothing', '1 x',
-         "'torque', PES, no track bias", imp(sens['documented']['configs'])],
-        ['sensitivity variant `ldv`: controller in volts', "the controller's input only",
-         '2 x', "'torque', PES, no track bias", imp(sens['ldv']['configs'])],
+        row('reading `literal` (the default)', 'nothing', '1 x', study, lit),
+        row('reading `ldv` (`INPUT_UNITS`: `ldv-volt`)',
+            "the controller's input, Table 1's widths (9.70, 17.6 um) and Gamma (per V)",
+            '1 x', study, ldv),
+        row('sensitivity baseline `documented`', 'nothing', '1 x',
+            "'torque', PES, no track bias", doc),
+        row('sensitivity variant `ldv`: controller in volts', "the controller's input only",
+            '2 x', "'torque', PES, no track bias", volts),
     ]
-    gain = [sens['ldv']['configs'][c]['er_improvement_10hz_db']
-            - sens['documented']['configs'][c]['er_improvement_10hz_db'] for c in configs]
+    gain = [volts[c]['er_improvement_10hz_db'] - doc[c]['er_improvement_10hz_db']
+            for c in configs]
     same = [ldv[c]['er_improvement_10hz_db'] - lit[c]['er_improvement_10hz_db']
             for c in configs]
     after = ['The controller-in-volts variant improves on its baseline by '
@@ -640,7 +663,8 @@ def _spinstand_ldv(results: Sequence[Result]) -> str:
              f'{_signed_range(same)} dB.']
     return _block(_table(['name', 'in LDV volts (2 um/V)', 'add-on gain / controller gain',
                           'setting', 'improvement 10 Hz (dB): ' + ' / '.join(
-                              _LABEL[c] for c in configs)], rows), results, after)
+                              _LABEL[c] for c in configs), 'linear ER 10 Hz (dB)'], rows),
+                  results, after)
 
 
 @table('spinstand-section5-loop')
