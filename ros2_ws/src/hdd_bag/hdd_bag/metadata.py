@@ -37,6 +37,7 @@ from typing import Any
 
 from hdd_bag.errors import BagReadError, one_line, unfinished_error
 from hdd_common import registry
+from hdd_common import topics as tp
 from hdd_common.describe import RunDescription, to_jsonable
 
 BAG_FORMAT = 'hdd_servo/2'
@@ -54,7 +55,7 @@ RUN_STATUSES = ('complete', 'interrupted', 'timeout', 'plant_lost', 'collision',
 """``complete``: the run end arrived and every sample is in the bag; ``interrupted``: SIGINT or
 SIGTERM; ``timeout``: nothing arrived for the recorder's timeout; ``plant_lost``: the plant's
 publisher vanished; ``collision``: the plant stopped the run because a second peer answered it
-(``hdd_common.pairing``); ``error``: the recording (or a replay drive) failed; the bag is still
+(``hdd_lockstep.pairing``); ``error``: the recording (or a replay drive) failed; the bag is still
 finalised, and the analysis refuses it; ``recovered``: rebuilt by :func:`recover_bag` from an
 unfinished bag (``samples``: those whose every message survived)."""
 
@@ -62,7 +63,7 @@ REPLAY_MODEL = 'replay'
 """``plant_model`` of an open-loop add-on drive (``replay.py --drive nn``), whose y is another
 run's; every other bag's is a registered plant model."""
 
-COUNT_KINDS = ('ignored', 'foreign', 'malformed')
+COUNT_KINDS = tp.COUNT_KINDS
 
 
 
