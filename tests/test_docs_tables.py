@@ -241,7 +241,7 @@ def test_each_parameter_file_has_one_section_of_its_node(rel):
 
 def test_parameter_files_restate_the_registry_and_the_nodes_defaults():
     from hdd_common import registry
-    from hdd_common.ros import ReactiveNode
+    from hdd_lockstep.reactive import ReactiveNode
     from hdd_plant import plant_node
 
     def params(rel: str) -> dict:
