@@ -400,7 +400,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
 
 def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes],
                   token: str = ''):
-    """The drive's :class:`hdd_common.ros.LockstepMaster`, with the inputs of ``known``
+    """The drive's :class:`hdd_lockstep.master.LockstepMaster`, with the inputs of ``known``
     (index -> GID of the node the drive started) pinned before the handshake.
 
     For those inputs another publisher answering the run is not a collision but a foreign

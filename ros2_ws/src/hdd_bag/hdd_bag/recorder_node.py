@@ -257,7 +257,7 @@ class RecorderNode(Node):
         ``participants`` only, if given).
 
         The RMW reports a remote publisher's history as ``unknown`` with depth 0; those two
-        are filled in from the graph's profile (:func:`hdd_common.ros.qos_for`), so a player
+        are filled in from the graph's profile (:func:`hdd_ros.qos.qos_for`), so a player
         can recreate the publishers.
         """
         try:

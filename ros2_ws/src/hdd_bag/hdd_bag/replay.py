@@ -34,7 +34,7 @@ none came: nothing is reported as replayed that nobody received. Pacing:
   real time).
 
 ``scripts/replay.py BAG --drive nn --out NEW_BAG [--config NAME | --config-json JSON]`` is a
-master of the lockstep protocol (:class:`hdd_common.ros.LockstepMaster`): it picks a run id,
+master of the lockstep protocol (:class:`hdd_lockstep.master.LockstepMaster`): it picks a run id,
 announces a ``PlantDescription`` with ``plant_model 'replay'`` (its ``scenario_json`` names the
 source bag and run), starts an ``nn_node`` with the recorded (or the given) RBF configuration
 and that run id (or, with ``--use-running-node``, takes the one that joins), pins the NN's

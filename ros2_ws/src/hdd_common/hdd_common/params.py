@@ -2,7 +2,7 @@
 
 A :class:`ParamSpec` names one parameter with its default, unit, description and validation.
 The registry's parts (:mod:`hdd_common.registry`) list theirs; the nodes declare them as ROS
-parameters from these specs (:func:`hdd_common.ros.declare_parameters`), and the same specs
+parameters from these specs (:func:`hdd_ros.params.declare_parameters`), and the same specs
 describe the parts in bags and in ``scripts/parts.py``. Every refusal is one
 :class:`ParameterError` line, ``parameter NAME=VALUE: ...``.
 """

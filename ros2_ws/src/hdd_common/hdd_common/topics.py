@@ -5,7 +5,7 @@ namespace with ``--ros-args -r __ns:=/drive1`` (``run_graph.py --namespace``), a
 setups do; :attr:`Topic.name` is the name in the root namespace, the one bags record.
 
 No rclpy import here, so the pure core, the bag tools and the docs generator can use them;
-:mod:`hdd_common.ros` turns the QoS settings into ``rclpy`` profiles.
+:mod:`hdd_ros.qos` turns the QoS settings into ``rclpy`` profiles.
 
 Every per-sample topic has its own ``hdd_interfaces`` message (fields named with their units)
 stamped ``header.stamp`` = t_k from :mod:`hdd_common.stamps`; :mod:`hdd_common.wire` encodes

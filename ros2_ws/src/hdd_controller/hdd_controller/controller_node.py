@@ -2,7 +2,7 @@
 
 Subscribes ``/hdd/measurement`` (y(k), d(k)) and ``/hdd/run_end``; publishes ``/hdd/u_linear``
 stamped with the measurement's t_k, and its description on ``/hdd/description/controller``
-once it has joined a run. Purely reactive (see :class:`hdd_common.ros.ReactiveNode`):
+once it has joined a run. Purely reactive (see :class:`hdd_lockstep.reactive.ReactiveNode`):
 no timers, no wall-clock pacing; it exits 0 when the plant announces the end of the run.
 
 Run it::
