@@ -33,10 +33,11 @@ import numpy as np
 
 from hdd_common.batching import shared_or_array
 from hdd_plant.flex import FlexDiscretisation
-from hdd_plant.model import GAIN_UM_S2_PER_V, PivotLaw, PlantParams, VcmPlant, peng_law
+from hdd_plant.model import PlantParams, VcmPlant
+from hdd_plant.peng import GAIN_UM_S2_PER_V, PivotLaw, peng_law
 from hdd_plant.spinstand import SPINSTAND_SECTIONS, SpinDisk, SpinStandParams, flex_matrix
 
-# The coefficients of the one statement of Peng's law (hdd_plant.model.PivotLaw); the switches
+# The coefficients of the one statement of Peng's law (hdd_plant.peng.PivotLaw); the switches
 # of bias and friction are this class's own (``params.disturbance``).
 _LAW = peng_law('full')
 _K = GAIN_UM_S2_PER_V
