@@ -172,10 +172,11 @@ def test_nn_node_declares_the_reading_labels_and_bags_carry_them():
 
 def test_bands_are_as_dense_as_the_peak_needs_and_other_readings_run_fewer_runs():
     from hdd_studies.spinstand.loops import LOOPS
-    from hdd_studies.spinstand.study import StudyConfig, _band, reading_configs
+    from hdd_studies.spinstand.plan import resonance_band
+    from hdd_studies.spinstand.study import StudyConfig, reading_configs
 
-    assert len(_band(LOOPS['section6'], 6143.0, 6)) == 49  # the narrow resonant peak
-    assert len(_band(LOOPS['section5'], 1517.0, 6)) == 13  # a broad hump
+    assert len(resonance_band(LOOPS['section6'], 6143.0, 6)) == 49  # the narrow resonant peak
+    assert len(resonance_band(LOOPS['section5'], 1517.0, 6)) == 13  # a broad hump
     items = reading_configs(StudyConfig())
     assert [r for r, _ in items] == list(StudyConfig().readings)
     assert items[0][1] == StudyConfig()

@@ -67,6 +67,7 @@ from hdd_plant.spinstand import (
 )
 from hdd_studies.design.certificate import certify, linear_stability_gain_limit
 from hdd_studies.design.loops import build_loop
+from hdd_studies.spinstand.config import StudyConfig
 from hdd_studies.spinstand.loops import LOOPS, batched_runs
 from hdd_studies.spinstand.measure import (
     bandwidth_3db,
@@ -78,13 +79,9 @@ from hdd_studies.spinstand.measure import (
     peak,
     snap_frequency,
 )
-from hdd_studies.spinstand.study import (
-    SHORT_WINDOW_S,
-    Progress,
-    StudyConfig,
-    _band,
-    loop_options,
-)
+from hdd_studies.spinstand.plan import SHORT_WINDOW_S, resonance_band
+from hdd_studies.spinstand.progress import Progress
+from hdd_studies.spinstand.readings import loop_options
 
 __all__ = ['BaselineStudyConfig', 'Entry', 'LinearisedLoop', 'PAPER_TARGETS_DB', 'entries',
            'row_key', 'run_baseline_study']
@@ -697,7 +694,7 @@ def _sweep(ents: list[Entry], er: dict, lin: LinearisedLoop, stand: StudyConfig,
            if s_lin[i] >= s_lin[i - 1] and s_lin[i] >= s_lin[i + 1] and s_lin[i] > 1.0]
     band = []
     for i in (sorted(loc, key=lambda i: -s_lin[i])[:2] if stand.refine > 0 else ()):
-        band.extend(_band(spec, f_lin[i], stand.refine))
+        band.extend(resonance_band(spec, f_lin[i], stand.refine))
 
     def run(points, label):
         runs = _Runs()

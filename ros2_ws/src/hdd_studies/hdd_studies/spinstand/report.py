@@ -11,8 +11,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - backend first
 import numpy as np  # noqa: E402
 
+from hdd_studies.spinstand.config import PAPER  # noqa: E402
 from hdd_studies.spinstand.loops import LOOPS  # noqa: E402
-from hdd_studies.spinstand.study import PAPER  # noqa: E402
 
 __all__ = ['FIGURE_NAMES', 'json_summary', 'write_figures', 'write_report']
 
