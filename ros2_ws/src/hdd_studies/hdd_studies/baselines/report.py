@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402 - backend first
 import numpy as np  # noqa: E402
 
 from hdd_nn.rbf import DEFAULT_READING  # noqa: E402
-from hdd_studies.baselines.study import row_key  # noqa: E402
+from hdd_studies.baselines.entries import row_key  # noqa: E402
 from hdd_studies.spinstand.report import _clean, _fmt  # noqa: E402
 
 __all__ = ['json_summary', 'write_figures', 'write_report']
