@@ -1,5 +1,6 @@
-"""Command-line plumbing of every script and node front end: one-line usage errors (exit 2)
-and the checks of derived outputs (``--json``, ``--trace``, ``--plot``, ``--out``).
+"""Command-line plumbing of every script and node front end: one-line usage errors (exit 2),
+one-line run-time failures and Ctrl-C (exit 1 and 130, :func:`exit_on_failure`) and the checks
+of derived outputs (``--json``, ``--trace``, ``--plot``, ``--out``).
 
 The exit codes live in :mod:`hdd_common.exits`.
 """
@@ -7,12 +8,13 @@ The exit codes live in :mod:`hdd_common.exits`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from hdd_common.exits import EXIT_USAGE
+from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -21,6 +23,43 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # noqa: D102 - argparse API
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         raise SystemExit(EXIT_USAGE)
+
+
+@contextlib.contextmanager
+def exit_on_failure(prog: str, failures: tuple[type[BaseException], ...] = (), *,
+                    prefix: str = '', interrupted: str | None = None) -> Iterator[None]:
+    """A run-time failure or a Ctrl-C inside the block becomes one line on stderr and an exit.
+
+    As :class:`OneLineParser` does for a bad flag (exit 2), the block's failure ends the
+    program with ``SystemExit`` after one line, never a traceback; whatever the caller holds
+    open around the block (processes, network namespaces) is closed on the way out.
+
+    Parameters
+    ----------
+    prog : str
+        The program, for the line (``'run_graph.py'``).
+    failures : tuple of exception types
+        Reported as ``PROG: error: PREFIX<message>``; the exit code is the exception's
+        ``exit_code`` if it carries one, else 1 (:data:`hdd_common.exits.EXIT_FAILURE`). A
+        ``KeyboardInterrupt`` listed here is such a failure, its message ``interrupted``.
+    prefix : str
+        Put before the message (``'--hosts netns: '``).
+    interrupted : str or None
+        A ``KeyboardInterrupt`` (Ctrl-C, or SIGTERM through
+        ``hdd_bringup.graph.install_sigterm_handler``) not listed in ``failures``: the line
+        ``PROG: <interrupted>`` and exit 130 (:data:`hdd_common.exits.EXIT_INTERRUPTED`).
+        None: not handled here.
+    """
+    try:
+        yield
+    except failures as exc:
+        print(f'{prog}: error: {prefix}{str(exc) or "interrupted"}', file=sys.stderr)
+        raise SystemExit(getattr(exc, 'exit_code', EXIT_FAILURE)) from None
+    except KeyboardInterrupt:
+        if interrupted is None:
+            raise
+        print(f'{prog}: {interrupted}', file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
 
 
 def finite(kind: str, positive: bool = False, bound: float | None = None):

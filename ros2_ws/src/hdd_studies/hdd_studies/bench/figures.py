@@ -1,0 +1,82 @@
+"""The figures of the benchmark: the graph's and the in-process loop's time per sample, the
+spin-stand study's wall time, and the design tools' (a Section 5 map, the batched Peng plant);
+the ping-pong floor is :func:`hdd_bringup.pingpong.pingpong`.
+"""
+
+from __future__ import annotations
+
+import time
+
+from hdd_bringup.graph import run_scenario
+from hdd_common.scenario import StepScenario
+from hdd_studies.section5.loop import simulate
+
+__all__ = ['INPROCESS_SPS_TARGET', 'MAP_SECTION5_TARGET_S', 'RATIO_TARGET', 'SPINSTAND_TARGET_S',
+           'SPS_TARGET', 'batched_peng', 'graph_step', 'inprocess_step', 'map_section5',
+           'spinstand_study']
+
+RATIO_TARGET = 1.5
+SPS_TARGET = 3000.0
+INPROCESS_SPS_TARGET = 50000.0
+SPINSTAND_TARGET_S = 120.0
+MAP_SECTION5_TARGET_S = 30.0
+
+
+def graph_step(scenario: StepScenario, placement=None) -> dict:
+    """The plant's summary of one graph run (``step_us`` etc.)."""
+    return run_scenario(scenario, placement=placement).summary
+
+
+def inprocess_step(scenario: StepScenario) -> float:
+    """Wall time per sample of the in-process loop, us."""
+    t0 = time.perf_counter()
+    simulate(scenario)
+    return (time.perf_counter() - t0) / scenario.n_steps * 1e6
+
+
+def spinstand_study() -> float:
+    """Wall time of the default spin-stand study (no figures), s."""
+    from hdd_studies.spinstand.study import StudyConfig, run_study
+
+    t0 = time.perf_counter()
+    run_study(StudyConfig(), None)
+    return time.perf_counter() - t0
+
+
+def map_section5(grid: int = 40) -> float:
+    """Wall time of the Section 5 cells of a grid x grid design map (1 um steps of 60 ms), s."""
+    from hdd_nn.rbf import named_config
+    from hdd_studies.design.maps import grid_axes, section5_performance
+
+    cfg = named_config('paper-sim')
+    gammas, sigmas = grid_axes(cfg, grid)
+    t0 = time.perf_counter()
+    section5_performance(cfg, gammas, sigmas)
+    return time.perf_counter() - t0
+
+
+def batched_peng(n_runs: int = 1600, n_steps: int = 600) -> dict:
+    """Run-samples per second of the Peng plant, batched and one VcmPlant per run (old).
+
+    Open loop, u a 20 mV random sequence (the pivot sticks, breaks away and reverses).
+    """
+    import numpy as np
+
+    from hdd_plant.batch import BatchVcmPlant
+    from hdd_plant.model import PlantParams, VcmPlant
+
+    u = 0.02 * np.random.default_rng(0).standard_normal((n_steps, n_runs))
+    plant = BatchVcmPlant(PlantParams(), n_runs)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        plant.step(u[k])
+    batched = n_runs * n_steps / (time.perf_counter() - t0)
+    few = 50
+    singles = [VcmPlant(PlantParams()) for _ in range(few)]
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        for p, uk in zip(singles, u[k, :few].tolist(), strict=True):
+            p.step(uk)
+    scalar = few * n_steps / (time.perf_counter() - t0)
+    return {'batched_peng_run_samples_per_s': batched,
+            'scalar_peng_run_samples_per_s': scalar}
