@@ -138,22 +138,18 @@ def test_ultimate_bound_where_certified(loops):
     (['--loop', 'section5', '--nn', 'paper-sim', '--bag', '/nonexistent'], '--bag'),
 ])
 def test_certify_cli_bad_input_is_one_line(capsys, argv, word):
-    mod = _certify_script()
     with pytest.raises(SystemExit) as exc:
-        mod.main(argv)
+        _certify(argv)
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert '\n' not in err and word in err
 
 
-def _certify_script():
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[1] / 'scripts' / 'certify.py'
-    spec = importlib.util.spec_from_file_location('certify_script', path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def _certify(argv):
+    """``scripts/certify.py`` with ``argv``: its parser and its run, from the package."""
+    from hdd_studies.design.certify_cli import build_parser, run
+    p = build_parser()
+    return run(p, p.parse_args(argv))
 
 
 def test_certify_fits_the_ideal_weights_on_a_recorded_bag(tmp_path):
@@ -169,8 +165,8 @@ def test_certify_fits_the_ideal_weights_on_a_recorded_bag(tmp_path):
     sc = StepScenario(amplitude_um=1.0, nn='paper-sim', duration_s=0.06)
     tr = simulate(sc)
     hbag.write_trace_bag(tmp_path / 'b', tr, sc, named_config('paper-sim'))
-    _certify_script().main(['--loop', 'section5', '--nn', 'paper-sim', '--bag',
-                            str(tmp_path / 'b'), '--no-lmi', '--json', str(tmp_path / 'c.json')])
+    assert _certify(['--loop', 'section5', '--nn', 'paper-sim', '--bag', str(tmp_path / 'b'),
+                     '--no-lmi', '--json', str(tmp_path / 'c.json')]) == 0
     out = json.loads((tmp_path / 'c.json').read_text())
     fit = cert.fit_ideal_weights(named_config('paper-sim'), tr.y, tr.d, tr.f_true)
     assert out['fit']['eps_bound_v'] == pytest.approx(fit.eps_bound_v, rel=1e-12)
