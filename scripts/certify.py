@@ -20,7 +20,7 @@ from hdd_studies.design.certify_cli import build_parser, run
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = build_parser()
+    p = build_parser(__doc__)
     return run(p, p.parse_args(argv))
 
 

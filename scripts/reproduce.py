@@ -8,67 +8,14 @@ bags. ``--inprocess`` runs the same study with the in-process loop instead (no R
 
 from __future__ import annotations
 
-import json
 import sys
-import time
-from pathlib import Path
 
-from hdd_common.cli import OneLineParser, check_output_dir
-
-
-def _outside_band(out: Path) -> list[str]:
-    """Runs of the written study that miss the acceptance band of their paper statement."""
-    from hdd_common.scenario import StepScenario
-    from hdd_studies.section5.reproduction import StudyRun, check_claims
-
-    runs = [StudyRun(r['case'], StepScenario(amplitude_um=r['amplitude_um'],
-                                             disturbance=r['disturbance'], nn=r['nn']),
-                     r, None)
-            for r in json.loads((out / 'metrics.json').read_text())]
-    return [f'{a:g} um {c}' for a, v in check_claims(runs).items() for c, ok in v.items()
-            if not ok]
+from hdd_studies.section5.reproduce_cli import build_parser, run
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = OneLineParser(prog='reproduce.py', description=__doc__.split('\n\n')[0])
-    p.add_argument('--out', type=Path, default=Path('results/sim_study'),
-                   help='report directory (default results/sim_study)')
-    p.add_argument('--bags', type=Path, metavar='DIR',
-                   help='new directory for the bags (default bags/sim_study_<date-time>)')
-    p.add_argument('--inprocess', action='store_true',
-                   help='run the study in this process instead of through the ROS graph')
-    args = p.parse_args(argv)
-    check_output_dir(p, '--out', args.out)
-    if args.bags is not None and args.bags.exists():
-        p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')
-    t0 = time.perf_counter()
-    print('Section 5 study: nominal, uncompensated and NN-compensated steps of 0.1, 0.5, 1 um'
-          + (' (in-process)' if args.inprocess else ' through the ROS 2 graph, recorded'),
-          flush=True)
-    if args.inprocess:
-        from hdd_studies.section5.reproduction import run_study
-        run_study(args.out, progress=lambda s: print(s, flush=True),
-                  how='Runs: in-process loop (`hdd_studies.section5.loop.simulate`), 60 ms, '
-                      'Ts = 0.1 ms.')
-        report = args.out / 'report.md'
-    else:
-        from hdd_bringup.graph import GraphError, install_sigterm_handler
-        from hdd_studies.section5.graph_study import run_study_from_graph
-        install_sigterm_handler()
-        try:
-            report = run_study_from_graph(args.out, args.bags,
-                                          progress=lambda s: print(s, flush=True))
-        except GraphError as exc:
-            print(f'reproduce.py: error: {exc}', file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            print('reproduce.py: interrupted; every node process was stopped', file=sys.stderr)
-            return 130
-    bad = _outside_band(args.out)
-    if bad:
-        print('outside the paper band: ' + ', '.join(bad))
-    print(f'report: {report} ({time.perf_counter() - t0:.0f} s)')
-    return 0
+    p = build_parser(__doc__)
+    return run(p, p.parse_args(argv))
 
 
 if __name__ == '__main__':

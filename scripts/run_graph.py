@@ -22,7 +22,7 @@ from hdd_studies.graph_cli import build_parser, parse_args, run
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = build_parser()
+    p = build_parser(__doc__)
     return run(p, parse_args(p, argv))
 
 

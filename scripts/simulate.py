@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from hdd_common.cli import OneLineParser
+from hdd_common.cli import OneLineParser, exit_on_failure
 from hdd_nn.rbf import NonFiniteError
 from hdd_studies.section5.cli import (
     add_scenario_arguments,
@@ -28,12 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     add_scenario_arguments(p)
     args = p.parse_args(argv)
     scenario = scenario_from_args(p, args, max_samples=MAX_INPROCESS_SAMPLES)
-    try:
+    with exit_on_failure('simulate.py', (NonFiniteError,)):
         trace = simulate(scenario, substeps=args.substeps,
                          controller=controller_from_args(args, scenario.ts_s))
-    except NonFiniteError as exc:
-        print(f'simulate.py: error: {exc}', file=sys.stderr)
-        return 1
     metrics = write_outputs(trace, scenario, args)
     print(f'{scenario.amplitude_um:g} um, disturbance {scenario.disturbance}, nn {scenario.nn}: '
           + format_metrics(metrics))

@@ -83,3 +83,45 @@ def test_step_metrics_never_settled_and_negative_steps():
 def test_step_metrics_rejects_mismatched_input():
     with pytest.raises(ValueError, match='equal'):
         step_metrics(np.zeros(3), np.zeros(4), 1.0, 0.0)
+
+
+class _RunError(RuntimeError):
+    pass
+
+
+class _CodedError(RuntimeError):
+    exit_code = 2
+
+
+@pytest.mark.parametrize('raised, kw, code, line', [
+    (_RunError('node died'), {}, 1, 'prog.py: error: node died'),
+    (_CodedError('bad port'), {'prefix': '--foxglove: '}, 2,
+     'prog.py: error: --foxglove: bad port'),
+    (KeyboardInterrupt(), {'interrupted': 'interrupted; every node process was stopped'}, 130,
+     'prog.py: interrupted; every node process was stopped'),
+])
+def test_exit_on_failure_is_one_line_and_the_exit_code(capsys, raised, kw, code, line):
+    from hdd_common.cli import exit_on_failure
+
+    with pytest.raises(SystemExit) as exc, exit_on_failure(
+            'prog.py', (_RunError, _CodedError), **kw):
+        raise raised
+    assert exc.value.code == code
+    assert capsys.readouterr().err == line + '\n'
+
+
+def test_exit_on_failure_passes_what_it_does_not_handle(capsys):
+    from hdd_common.cli import exit_on_failure
+
+    with pytest.raises(KeyboardInterrupt), exit_on_failure('prog.py', (_RunError,)):
+        raise KeyboardInterrupt
+    with pytest.raises(ValueError), exit_on_failure('prog.py', (_RunError,), interrupted='x'):
+        raise ValueError('not a run-time failure')
+    with exit_on_failure('prog.py', (_RunError,)):
+        pass
+    assert capsys.readouterr().err == ''
+    with pytest.raises(SystemExit) as exc, exit_on_failure(
+            'prog.py', (_RunError, KeyboardInterrupt), prefix='--hosts netns: '):
+        raise KeyboardInterrupt  # listed as a failure: exit 1, its message 'interrupted'
+    assert exc.value.code == 1
+    assert capsys.readouterr().err == 'prog.py: error: --hosts netns: interrupted\n'

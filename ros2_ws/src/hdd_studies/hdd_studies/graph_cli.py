@@ -41,16 +41,15 @@ from hdd_studies.spinstand.cli import (
     write_spinstand_outputs,
 )
 
-__all__ = ['DESCRIPTION', 'PROG', 'build_parser', 'parse_args', 'run']
+__all__ = ['PROG', 'build_parser', 'parse_args', 'run']
 
 PROG = 'run_graph.py'
-DESCRIPTION = ('Run one scenario on the distributed graph: plant, controller and NN as separate '
-               'processes.')
 
 
-def build_parser() -> OneLineParser:
-    """The flags of ``scripts/run_graph.py``: scenario, spin stand, graph."""
-    p = OneLineParser(prog=PROG, description=DESCRIPTION)
+def build_parser(doc: str) -> OneLineParser:
+    """The flags of ``scripts/run_graph.py``: scenario, spin stand, graph; ``doc``, the
+    script's docstring, gives the description (its first paragraph)."""
+    p = OneLineParser(prog=PROG, description=doc.split('\n\n')[0])
     add_scenario_arguments(p)
     add_spinstand_arguments(p)
     g = p.add_argument_group('graph')

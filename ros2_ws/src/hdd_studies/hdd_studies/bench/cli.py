@@ -31,14 +31,13 @@ from hdd_studies.bench.figures import (
 )
 from hdd_studies.bench.soak import SOAK_RSS_TARGET_MB, soak
 
-__all__ = ['DESCRIPTION', 'build_parser', 'run']
-
-DESCRIPTION = 'Speed of the distributed loop against its floor (a benchmark, not a test).'
+__all__ = ['build_parser', 'run']
 
 
-def build_parser() -> OneLineParser:
-    """The flags of ``scripts/bench.py`` (``--role`` and ``--n`` hidden: one ping-pong peer)."""
-    p = OneLineParser(prog='bench.py', description=DESCRIPTION)
+def build_parser(doc: str) -> OneLineParser:
+    """The flags of ``scripts/bench.py`` (``--role`` and ``--n`` hidden: one ping-pong peer);
+    ``doc``, the script's docstring, gives the description (its first paragraph)."""
+    p = OneLineParser(prog='bench.py', description=doc.split('\n\n')[0])
     p.add_argument('--json', type=Path, metavar='PATH', help='write the figures as JSON')
     p.add_argument('--samples', type=int, default=20000,
                    help='samples per graph run and round trips per ping-pong (default 20000)')

@@ -21,9 +21,7 @@ from hdd_nn.rbf import CONFIG_NAMES, resolve_config
 from hdd_studies.design.certificate import certify, fit_ideal_weights, reference_run
 from hdd_studies.design.loops import LOOP_NAMES, build_loop
 
-__all__ = ['DESCRIPTION', 'build_parser', 'format_certificate', 'run']
-
-DESCRIPTION = 'Theorem 1 certificate of an NN add-on on the Section 5 or Section 6 loop.'
+__all__ = ['build_parser', 'format_certificate', 'run']
 
 
 def _sigma(text: str) -> float:
@@ -77,9 +75,10 @@ def format_certificate(out: dict, fit) -> str:
         f"(fit eps = {_fmt(fit.eps_bound_v)} V over |y - d| <= {_fmt(fit.region_e_um)} um)"))
 
 
-def build_parser() -> OneLineParser:
-    """The flags of ``scripts/certify.py``."""
-    p = OneLineParser(prog='certify.py', description=DESCRIPTION)
+def build_parser(doc: str) -> OneLineParser:
+    """The flags of ``scripts/certify.py``; ``doc``, the script's docstring, gives the
+    description (its first paragraph)."""
+    p = OneLineParser(prog='certify.py', description=doc.split('\n\n')[0])
     p.add_argument('--loop', choices=LOOP_NAMES, required=True)
     p.add_argument('--nn', choices=CONFIG_NAMES, required=True,
                    help='add-on configuration (node set, Gamma, sigma)')
