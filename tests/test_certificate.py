@@ -148,7 +148,7 @@ def test_certify_cli_bad_input_is_one_line(capsys, argv, word):
 def _certify(argv):
     """``scripts/certify.py`` with ``argv``: its parser and its run, from the package."""
     from hdd_studies.design.certify_cli import build_parser, run
-    p = build_parser()
+    p = build_parser('certify.py')
     return run(p, p.parse_args(argv))
 
 
