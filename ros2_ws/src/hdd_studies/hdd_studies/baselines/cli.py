@@ -52,13 +52,8 @@ def build_parser(doc: str) -> OneLineParser:
 def run(p: argparse.ArgumentParser, args: argparse.Namespace,
         argv: list[str] | None = None) -> int:
     """Check the flags (one-line usage errors through ``p``), run the comparison, write its
-    report (naming the command line ``argv``, default ``sys.argv[1:]``), figures and JSON.
-
-    Returns
-    -------
-    int
-        Exit code, 0.
-    """
+    report (naming the command line ``argv``, default ``sys.argv[1:]``), figures and JSON;
+    exit code 0."""
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json, suffixes=('.json',))  # (inside --out: below)

@@ -98,13 +98,8 @@ def build_parser(doc: str) -> OneLineParser:
 
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    """Check the flags (one-line usage errors through ``p``), certify, print and write.
-
-    Returns
-    -------
-    int
-        Exit code, 0.
-    """
+    """Check the flags (one-line usage errors through ``p``), certify, print the verdict and
+    write its JSON; exit code 0."""
     check_output_path(p, '--json', args.json)
     if args.trace is not None and not args.trace.is_file():
         p.error(f'--trace {str(args.trace)!r}: no such file')

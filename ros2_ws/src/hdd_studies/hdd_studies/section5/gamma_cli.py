@@ -37,13 +37,8 @@ def build_parser(doc: str) -> OneLineParser:
 
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    """Check the lists (one-line usage errors through ``p``), sweep and print the grid.
-
-    Returns
-    -------
-    int
-        Exit code, 0.
-    """
+    """Check the lists (one-line usage errors through ``p``), sweep and print the grid; exit
+    code 0."""
     centrals = _floats(p, '--central', args.central)
     ratios = _floats(p, '--ratio', args.ratio)
     amps = ' / '.join(f'{a:g}' for a in AMPLITUDES_UM)

@@ -121,13 +121,7 @@ def build_parser(doc: str) -> OneLineParser:
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Check the flags (one-line usage errors through ``p``), run the study, write its report,
-    figures and JSON, and print the report's path.
-
-    Returns
-    -------
-    int
-        Exit code, 0.
-    """
+    figures and JSON, and print the report's path; exit code 0."""
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json)  # (inside --out: once --out exists)
