@@ -6,6 +6,10 @@ core objects in the very same order (see ``docs/design.md``):
 1. y(k) from the plant, d(k) from the scenario;
 2. u_L(k) = -C(z)(y - d) from the controller, u_NL(k) and f_hat(k) from the NN add-on;
 3. the plant integrates u(k) = u_L(k) + u_NL(k) over [t_k, t_k+1).
+
+Two engines run it (:mod:`hdd_studies.engine`): the Python objects themselves, and the compiled
+kernels (:func:`hdd_studies.kernels.simulate_compiled`), which equal them bit for bit and run
+wherever the plant, controller and add-on have kernels (else the Python engine runs).
 """
 
 from __future__ import annotations
@@ -19,18 +23,19 @@ from hdd_common import registry
 from hdd_common.metrics import step_metrics
 from hdd_common.protocols import Compensator, Controller
 from hdd_common.scenario import StepScenario
-from hdd_common.stamps import step_to_ns
+from hdd_common.stamps import NS_PER_S, step_to_ns
 from hdd_common.trace import (  # noqa: F401 - re-exported: the loop's trace format
     TRACE_COLUMNS,
     Trace,
     read_trace_csv,
     write_trace_csv,
 )
+from hdd_studies.engine import resolve
 
 
 def simulate(scenario: StepScenario, *, substeps: int | None = None,
              nn_config: Any = None, controller: Controller | None = None,
-             compensator: Compensator | None = None) -> Trace:
+             compensator: Compensator | None = None, engine: str | None = None) -> Trace:
     """Run one scenario in this process.
 
     Parameters
@@ -47,6 +52,11 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
         None: the paper's PID).
     compensator : Compensator, optional
         The add-on object itself (overrides ``nn_config`` and ``scenario.nn``).
+    engine : str, optional
+        'python' or 'compiled' (:mod:`hdd_studies.engine`; None: the process default). The
+        compiled engine runs the objects' kernels where they all have one, and gives the same
+        trace bit for bit; on a non-finite value it hands over to the Python engine, which
+        raises the objects' own error.
 
     Returns
     -------
@@ -67,6 +77,10 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
         cfg = nn_config if nn_config is not None else registry.resolve_config(scenario.nn)
         nn = registry.build_compensator(cfg) if cfg is not None else None
     n = scenario.n_steps
+    if resolve(engine) == 'compiled':
+        tr = _simulate_compiled(scenario, plant, ctrl, nn)
+        if tr is not None:
+            return tr
     tr = Trace.empty(n, len(nn.weights_v) if nn is not None else 0)
     # Python lists are faster than numpy item assignment on this hot path.
     ys, ds, uls, unls, fts, fhs, piv, vel, ws = ([] for _ in range(9))
@@ -98,6 +112,39 @@ def simulate(scenario: StepScenario, *, substeps: int | None = None,
     tr.f_true[:], tr.f_hat[:], tr.pivot[:], tr.pivot_velocity[:] = fts, fhs, piv, vel
     if ws:
         tr.weights[:] = np.asarray(ws)
+    return tr
+
+
+def _times_s(n: int, ts_s: float) -> np.ndarray:
+    """``step_to_ns(k, ts_s) * 1e-9`` for k < n, vectorised (the same roundings)."""
+    return np.rint(np.arange(n, dtype=float) * ts_s * NS_PER_S).astype(np.int64) * 1e-9
+
+
+def _demand(scenario, n: int) -> np.ndarray:
+    """d(k) for k < n, um: ``scenario.demand_um(k)`` (at about 0.3 us a call, a third of a
+    compiled sample), vectorised for the step of :class:`StepScenario` (the same values)."""
+    if type(scenario) is StepScenario:
+        return np.where(np.arange(n) >= scenario.step_index, float(scenario.amplitude_um), 0.0)
+    return np.fromiter(map(scenario.demand_um, range(n)), dtype=float, count=n)
+
+
+def _simulate_compiled(scenario, plant, ctrl, nn) -> Trace | None:
+    """The run on the kernels; None where a part has no kernel or a value is not finite."""
+    from hdd_studies.kernels import simulate_compiled, single_plan
+
+    n = scenario.n_steps
+    plan = single_plan(plant, ctrl, nn, n)
+    if isinstance(plan, str):
+        return None
+    n_nodes = len(nn.weights_v) if nn is not None else 0
+    out, weights, done = simulate_compiled(plan, _demand(scenario, n), n_nodes)
+    if done < n:
+        return None
+    tr = Trace.empty(n, n_nodes)
+    tr.t[:] = _times_s(n, scenario.ts_s)
+    tr.y[:], tr.d[:], tr.u_linear[:], tr.u_nn[:] = out[0], out[1], out[2], out[3]
+    tr.f_true[:], tr.f_hat[:], tr.pivot[:], tr.pivot_velocity[:] = out[4], out[5], out[6], out[7]
+    tr.weights[:] = weights
     return tr
 
 

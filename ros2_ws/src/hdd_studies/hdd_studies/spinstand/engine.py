@@ -15,7 +15,11 @@ batched (beside its scalar original)             step-by-step
 :class:`hdd_nn.batch.BatchRbf`                   :class:`hdd_nn.rbf.RbfCompensator`
 ===============================================  ===========================================
 
-This module keeps the loop that runs them together, :func:`run_batch`.
+This module keeps the loop that runs them together, :func:`run_batch`, on either engine
+(:mod:`hdd_studies.engine`): the objects above (``'python'``), or the compiled kernels of the
+same parts (``'compiled'``, :func:`hdd_studies.kernels.run_batch_compiled`: every run in
+parallel over the cores, equal to the objects to rounding). A batch with a part that has no
+kernel (the disturbance observer, a batch of several add-on kinds) runs on the Python engine.
 
 State arrays have shape (n_runs,) (or (n_runs, m)). The spin stand's stick-slip friction is
 vectorised per run: masks select the runs that stick, break away or cross zero velocity, and
@@ -33,6 +37,7 @@ import numpy as np
 from hdd_nn.batch import BatchRbf
 from hdd_plant.batch import BatchVcmPlant
 from hdd_plant.model import PlantParams
+from hdd_studies.engine import resolve
 
 __all__ = ['BatchPeng', 'run_batch']
 
@@ -67,7 +72,8 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
               record: Sequence[str] = ('y', 'd'), y_add_um: np.ndarray | None = None,
               u_add_v: np.ndarray | None = None,
               weight_groups: Sequence[int] | None = None,
-              progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
+              progress: Callable[[int, int], None] | None = None,
+              engine: str | None = None) -> dict[str, np.ndarray]:
     """Advance every run of a batch through ``demand_um.shape[1]`` samples, in the loop order.
 
     Per sample k (docs/design.md): y = plant.y_um (+ y_add), u_L = controller(y, d),
@@ -91,6 +97,11 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
         holding every run's weights (averaged step responses of many runs).
     progress : callable, optional
         Called as ``progress(k, n_steps)`` every few hundred samples.
+    engine : str, optional
+        'python' or 'compiled' (None: the process default, :mod:`hdd_studies.engine`). The
+        compiled engine leaves ``plant``, ``controller`` and ``nn`` as they were (it runs on
+        copies of their coefficients); a batch it has no kernel for, or one in which a run
+        meets a non-finite input, runs on the Python engine.
 
     Returns
     -------
@@ -123,6 +134,15 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
         w_mean = np.empty((n_groups, n_steps, nn.n_nodes))
         out['weights_mean'] = w_mean
         contiguous = bool(np.array_equal(keep, np.arange(keep.size)))
+    if resolve(engine) == 'compiled':
+        from hdd_studies.kernels import batch_plan, run_batch_compiled
+
+        plan = batch_plan(plant, controller, nn)
+        if not isinstance(plan, str):
+            res = run_batch_compiled(plan, demand_um, record, y_add_um, u_add_v,
+                                     weight_groups, progress)
+            if res is not None:
+                return res
     zero = np.zeros(n_runs)
     rec = {r: out[r] for r in record}
     every = max(1, n_steps // 200)
