@@ -15,7 +15,8 @@ from rclpy.serialization import deserialize_message
 from hdd_bag import bag as hbag
 from hdd_common import topics as tp
 from hdd_common import wire
-from hdd_common.describe import config_to_json, to_jsonable
+from hdd_common.describe import config_to_json
+from hdd_common.jsonable import to_jsonable
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns, step_to_sec_nanosec
 from hdd_nn.rbf import named_config, resolve_config

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdd_bringup.graph import NODES, run_scenario
+from hdd_bringup.graph import NODES
+from hdd_bringup.scenario_run import run_scenario
 from hdd_common.scenario import StepScenario
 from hdd_studies.section5.loop import simulate
 

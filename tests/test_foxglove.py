@@ -32,7 +32,8 @@ from hdd_bag.foxglove_view import (
 )
 from hdd_bag.live_view import graph_view
 from hdd_bag.schemas import msgdef
-from hdd_bringup.graph import NodeGraph, load_trace, run_scenario, scenario_parameters
+from hdd_bringup.graph import NodeGraph
+from hdd_bringup.scenario_run import load_trace, run_scenario, scenario_parameters
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.params_yaml import write_params_file

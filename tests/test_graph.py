@@ -19,15 +19,8 @@ import numpy as np
 import pytest
 from conftest import gated_command, peer_command, script_command, wait_for_file
 
-from hdd_bringup.graph import (
-    NODES,
-    GraphError,
-    NodeGraph,
-    load_trace,
-    node_command,
-    run_scenario,
-    scenario_parameters,
-)
+from hdd_bringup.graph import NODES, GraphError, NodeGraph, node_command
+from hdd_bringup.scenario_run import load_trace, run_scenario, scenario_parameters
 from hdd_common.params_yaml import write_params_file as write_params
 from hdd_common.scenario import StepScenario
 from hdd_common.trace import read_trace_csv

@@ -24,7 +24,8 @@ from conftest import script_command
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
 from hdd_bringup import netns
-from hdd_bringup.graph import NodeGraph, load_trace, scenario_parameters
+from hdd_bringup.graph import NodeGraph
+from hdd_bringup.scenario_run import load_trace, scenario_parameters
 from hdd_common.params_yaml import write_params_file
 from hdd_common.scenario import StepScenario
 from hdd_nn.rbf import named_config

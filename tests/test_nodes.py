@@ -177,7 +177,7 @@ def test_graph_from_the_parameter_files_equals_the_in_process_run(graph, tmp_pat
         graph.start_node(name, params_files=[path], params=extra)
     res = graph.wait(timeout_s=240)
     assert res.ok, res.describe()
-    from hdd_bringup.graph import load_trace
+    from hdd_bringup.scenario_run import load_trace
     tr, summary = load_trace(trace)
     ref = simulate(StepScenario(nn='paper-sim', duration_s=0.02))
     for c in ('y', 'u_linear', 'u_nn', 'f_true', 'f_hat', 'weights'):

@@ -17,7 +17,8 @@ from conftest import script_command
 
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
-from hdd_bringup.graph import NODES, load_trace, node_command, scenario_parameters
+from hdd_bringup.graph import NODES, node_command
+from hdd_bringup.scenario_run import load_trace, scenario_parameters
 from hdd_common import registry, wire
 from hdd_common.params_yaml import write_params_file
 from hdd_common.scenario import StepScenario

@@ -35,9 +35,10 @@ from rosbag_helpers import (
 
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
-from hdd_bringup.graph import run_scenario
+from hdd_bringup.scenario_run import run_scenario
 from hdd_common import topics as tp
-from hdd_common.describe import new_run_id, to_jsonable
+from hdd_common.describe import new_run_id
+from hdd_common.jsonable import to_jsonable
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_controller.linear import section6_controller

@@ -33,7 +33,7 @@ from hdd_bag.replay import (
 )
 from hdd_common import topics as tp
 from hdd_common import wire
-from hdd_common.describe import to_jsonable
+from hdd_common.jsonable import to_jsonable
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import step_to_ns
 from hdd_nn.rbf import named_config, resolve_config

@@ -17,13 +17,8 @@ import pytest
 import yaml
 from conftest import REPO, peer_command, script_command
 
-from hdd_bringup.graph import (
-    NODES,
-    node_command,
-    ros_environment,
-    run_scenario,
-    scenario_parameters,
-)
+from hdd_bringup.graph import NODES, node_command, ros_environment
+from hdd_bringup.scenario_run import run_scenario, scenario_parameters
 from hdd_common.params_yaml import write_params_file as write_params
 from hdd_common.trace import read_trace_csv
 from hdd_plant.spinstand import SPINSTAND_TS_S, SpinStandScenario

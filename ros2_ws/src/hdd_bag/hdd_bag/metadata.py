@@ -38,7 +38,8 @@ from typing import Any
 from hdd_bag.errors import BagReadError, one_line, unfinished_error
 from hdd_common import registry
 from hdd_common import topics as tp
-from hdd_common.describe import RunDescription, to_jsonable
+from hdd_common.describe import RunDescription
+from hdd_common.jsonable import to_jsonable
 
 BAG_FORMAT = 'hdd_servo/2'
 KEY_FORMAT = 'hdd_servo.format'

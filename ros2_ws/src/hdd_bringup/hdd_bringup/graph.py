@@ -434,17 +434,3 @@ def install_sigterm_handler() -> None:
         raise KeyboardInterrupt(f'signal {signum}')
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
-# The scenario runs on the graph; their home is hdd_bringup.scenario_run (imported last: it
-# builds on the classes above).
-from hdd_bringup.scenario_run import (  # noqa: E402, F401 - re-exported: one run end to end
-    GraphRun,
-    Scenario,
-    load_trace,
-    node_params_files,
-    peer_timeout,
-    run_scenario,
-    scenario_parameters,
-    table2_params_file,
-)

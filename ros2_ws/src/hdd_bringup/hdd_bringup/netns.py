@@ -12,7 +12,7 @@ run's namespaces), no namespace has a default route, and nothing is forwarded an
 only routes are the host's /24 and 224.0.0.0/4 on eth0 (multicast discovery on the bridge).
 
 A :class:`NetnsHosts` is a :class:`hdd_bringup.graph.Placement`: give it to
-:class:`~hdd_bringup.graph.NodeGraph` or :func:`~hdd_bringup.graph.run_scenario`
+:class:`~hdd_bringup.graph.NodeGraph` or :func:`~hdd_bringup.scenario_run.run_scenario`
 (``placement=``) and every process named after a host is started as
 ``ip netns exec <ns> <argv>`` with the DDS environment of the chosen discovery mode
 (:data:`DISCOVERY_MODES`):

@@ -39,6 +39,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from hdd_common.jsonable import to_jsonable
 from hdd_common.params import ParamSpec
 from hdd_common.parts import (  # noqa: F401 - re-exported: what a part is
     PART_TYPES,
@@ -322,8 +323,6 @@ def config_from_dict(d: Mapping[str, Any]) -> Any:
 def config_dict(config: Any) -> dict[str, Any]:
     """A configuration's fields plus ``kind``, JSON-able (the inverse of
     :func:`config_from_dict`)."""
-    from hdd_common.describe import to_jsonable  # describe imports this module
-
     out = to_jsonable(config)
     out['kind'] = compensator_for(config).name
     return out

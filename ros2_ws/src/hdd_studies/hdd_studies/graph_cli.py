@@ -21,8 +21,8 @@ from hdd_bringup.graph import (
     check_namespace,
     install_sigterm_handler,
     reserve_domain_id,
-    run_scenario,
 )
+from hdd_bringup.scenario_run import run_scenario
 from hdd_common.cli import OneLineParser, exit_on_failure
 from hdd_lockstep import pairing
 from hdd_studies.analysis import format_spinstand

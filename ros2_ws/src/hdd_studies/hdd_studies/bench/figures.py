@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 
-from hdd_bringup.graph import run_scenario
+from hdd_bringup.scenario_run import run_scenario
 from hdd_common.scenario import StepScenario
 from hdd_studies.section5.loop import simulate
 

@@ -35,7 +35,7 @@ def soak(n: int, poll_s: float = 0.5) -> dict:
     """
     import numpy as np
 
-    from hdd_bringup.graph import load_trace, scenario_parameters
+    from hdd_bringup.scenario_run import load_trace, scenario_parameters
     from hdd_common.params_yaml import write_params_file
 
     sc = StepScenario(nn='paper-sim', duration_s=n * 1e-4, ts_s=1e-4)

@@ -127,7 +127,7 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
         before any process starts).
     nn_config : RbfConfig, optional
         The NN configuration the NN node must announce, if not ``named_config(scenario.nn)``
-        (the NN node itself is configured by :func:`hdd_bringup.graph.run_scenario`).
+        (the NN node itself is configured by :func:`hdd_bringup.scenario_run.run_scenario`).
     recorder_timeout_s : float, optional
         The recorder's own give-up time (default the node's, 30 s).
     run_id : str, optional
@@ -138,12 +138,12 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
     namespace : str
         The namespace of the whole graph, recorder included ('' : the root).
     **graph_kw
-        Passed to :func:`hdd_bringup.graph.run_scenario` (``timeout_s``, ``log_dir``, ...).
+        Passed to :func:`hdd_bringup.scenario_run.run_scenario` (``timeout_s``, ``log_dir``, ...).
 
     Returns
     -------
-    hdd_bringup.graph.GraphRun
-        As :func:`~hdd_bringup.graph.run_scenario` (trace from the plant's wire record).
+    hdd_bringup.scenario_run.GraphRun
+        As :func:`~hdd_bringup.scenario_run.run_scenario` (trace from the plant's wire record).
 
     Raises
     ------
@@ -151,7 +151,7 @@ def run_recorded(scenario, bag_path: str | Path, *, nn_config=None,
         If any process failed (the bag is finalised all the same).
     """
     from hdd_bag.recorder_node import recorder_command
-    from hdd_bringup.graph import run_scenario
+    from hdd_bringup.scenario_run import run_scenario
     from hdd_common.describe import new_run_id
 
     path = hbag.check_new_bag_path(bag_path)
@@ -192,7 +192,7 @@ def run_study_from_graph(out_dir: str | Path = 'results/sim_study',
     progress : callable
         Gets one line per run.
     **graph_kw
-        Passed to :func:`hdd_bringup.graph.run_scenario`.
+        Passed to :func:`hdd_bringup.scenario_run.run_scenario`.
 
     Returns
     -------
