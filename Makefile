@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 IFACE := ros2_ws/src/hdd_interfaces
 IFACE_SRC := $(wildcard $(IFACE)/msg/*.msg) $(IFACE)/CMakeLists.txt $(IFACE)/package.xml
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo test test-fast lint bench clean venv
 
 venv: $(STAMP)
 
@@ -32,6 +32,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest
+
+# Every test that starts no process and is not slow (the markers in pyproject.toml); a test of
+# this tier that starts a process fails (tests/conftest.py).
+test-fast: $(STAMP)
+	$(PY) -m ruff check .
+	HDD_SERVO_TEST_TIER=fast $(PY) -m pytest -q -m "not graph and not slow and not root"
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

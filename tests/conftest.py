@@ -1,4 +1,11 @@
-"""Fixtures of the graph tests: a private ROS domain per test and real node processes.
+"""The suite's fixtures and tiers (helpers that are no fixtures: :mod:`helpers`).
+
+Tiers, by marker (registered in ``pyproject.toml``): ``graph`` tests start OS processes (nodes,
+scripts, builds, workers), ``slow`` ones take more than a few seconds, ``root`` ones need root
+and skip with one line without it (every test that uses the ``netns_ok`` or ``hosts`` fixture
+is marked ``root`` here). ``make test-fast`` runs the rest with ``HDD_SERVO_TEST_TIER=fast``:
+a test of that tier that starts a process then fails, naming the process, so the tier stays
+what it says. ``make test`` runs every tier.
 
 Every test that talks ROS gets its own ``ROS_DOMAIN_ID`` (reserved through the
 ``domain_coordinator`` port scheme, so parallel test runs on this machine never share one) with
@@ -10,9 +17,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
-import time
-from pathlib import Path
 
 import pytest
 
@@ -23,16 +27,55 @@ from hdd_bringup.graph import NodeGraph, reserve_domain_id
 # processes with SIGINT would then test nothing. Handled here, children start with SIG_DFL.
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
-REPO = Path(__file__).resolve().parents[1]
-TESTS = Path(__file__).resolve().parent
-PEERS = TESTS / 'lockstep_peers.py'
+FAST_TIER = os.environ.get('HDD_SERVO_TEST_TIER', '') == 'fast'
+ROOT_FIXTURES = {'netns_ok', 'hosts'}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if ROOT_FIXTURES & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.root)
+
+
+class ProcessInFastTierError(RuntimeError):
+    """A test of the fast tier started an OS process."""
+
+
+def _refuse(what: str) -> None:
+    raise ProcessInFastTierError(f'the fast tier starts no process, but this test started {what}: '
+                            'mark it graph (or slow)')
+
+
+@pytest.fixture(autouse=True)
+def _no_process_in_the_fast_tier(monkeypatch):
+    """With ``HDD_SERVO_TEST_TIER=fast``: starting a process (subprocess, fork, a
+    multiprocessing or concurrent.futures worker) fails the test."""
+    if not FAST_TIER:
+        yield
+        return
+    import multiprocessing.util
+    import subprocess
+
+    init = subprocess.Popen.__init__
+
+    def popen(self, args, *a, **kw):
+        _refuse(repr(args if isinstance(args, str) else list(args)[:3]))
+        return init(self, args, *a, **kw)
+
+    monkeypatch.setattr(subprocess.Popen, '__init__', popen)
+    monkeypatch.setattr(os, 'fork', lambda: _refuse('os.fork()'))
+    monkeypatch.setattr(multiprocessing.util, 'spawnv_passfds',
+                        lambda *a, **kw: _refuse('a multiprocessing worker'))
+    yield
 
 
 @pytest.fixture(scope='session', autouse=True)
 def no_network_namespace_is_left():
     """At the end of the run: no network namespace of the netns harness is left behind (as
-    root; elsewhere none can have been made)."""
+    root; elsewhere none can have been made). Not in the fast tier, which makes none."""
     yield
+    if FAST_TIER:
+        return
     from hdd_bringup import netns
 
     if netns.unavailable() is None:
@@ -69,45 +112,6 @@ def graph(ros_domain, tmp_path):
     """A :class:`NodeGraph` on the test's domain; every process is stopped at teardown."""
     with NodeGraph(domain_id=ros_domain, log_dir=tmp_path / 'graph') as g:
         yield g
-
-
-def peer_command(*args: str) -> list[str]:
-    """argv of a test peer (fault injector, fake recorder) of ``tests/lockstep_peers.py``."""
-    return [sys.executable, str(PEERS), *args]
-
-
-_GATED = """\
-import importlib, pathlib, sys, time
-gate, module = pathlib.Path(sys.argv[1]), sys.argv[2]
-main = importlib.import_module(module).main
-gate.with_suffix('.imported').touch()
-while not gate.exists():
-    time.sleep(0.01)
-sys.argv = [module.rsplit('.', 1)[1], *sys.argv[3:]]
-sys.exit(main())
-"""
-
-
-def gated_command(argv: list[str], gate: Path) -> list[str]:
-    """``argv`` (``python -m <package>.<node> ...``) that imports its module, touches
-    ``gate.with_suffix('.imported')``, waits until ``gate`` exists and only then runs the node's
-    ``main()``: a test can pay a node's slow imports in advance and then start it at once."""
-    assert argv[1] == '-m', argv
-    return [argv[0], '-c', _GATED, str(gate), argv[2], *argv[3:]]
-
-
-def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
-    """Wait until ``path`` exists (``proc``, a Popen, must not end meanwhile)."""
-    end = time.monotonic() + timeout
-    while not path.exists():
-        assert proc.poll() is None, f'{proc.args[:3]} ended (code {proc.returncode})'
-        assert time.monotonic() < end, f'no {path} within {timeout} s'
-        time.sleep(0.02)
-
-
-def script_command(name: str, *args: str) -> list[str]:
-    """argv of ``scripts/<name>``."""
-    return [sys.executable, str(REPO / 'scripts' / name), *args]
 
 
 @pytest.fixture

@@ -1,6 +1,6 @@
 """Batched twins of the linear controllers: many runs as one numpy state, operation by
 operation in the order of :mod:`hdd_controller.linear`, so run i equals the scalar controller to
-rounding (``tests/test_spinstand_engine.py``). Used by the batched studies
+rounding (``tests/core/test_spinstand_engine.py``). Used by the batched studies
 (:func:`hdd_studies.spinstand.engine.run_batch`)."""
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Batched twins of the add-ons: many runs (one configuration each) as one numpy state, in the
-order of the scalar objects, so run i equals them to rounding (``tests/test_spinstand_engine.py``,
-``tests/test_baselines.py``). Used by :func:`hdd_studies.spinstand.engine.run_batch`.
+order of the scalar objects, so run i equals them to rounding
+(``tests/core/test_spinstand_engine.py``, ``tests/core/test_baselines.py``). Used by
+:func:`hdd_studies.spinstand.engine.run_batch`.
 
 =======================================  ===================================================
 batched                                  scalar

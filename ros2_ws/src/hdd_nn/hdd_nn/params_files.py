@@ -3,7 +3,7 @@
 Every file under ``ros2_ws/src/<package>/config/`` restates values the registry knows: a plant
 model's parameter defaults (its ``ParamSpec`` defaults, i.e. its scenario's), a controller
 kind's, the add-on's named configurations. They are written here from those objects, so a
-changed default changes the file, and ``tests/test_docs_tables.py`` fails while a committed
+changed default changes the file, and ``tests/studies/test_docs_tables.py`` fails while a committed
 file differs from its generation:
 
 =========================================  ==================================================

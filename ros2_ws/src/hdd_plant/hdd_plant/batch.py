@@ -3,7 +3,7 @@
 :class:`BatchVcmPlant` is the vectorised twin of :class:`~hdd_plant.model.VcmPlant`: run i of a
 batch reproduces a ``VcmPlant`` stepped with the same inputs, sample for sample (to rounding:
 numpy's ``arctan`` may differ from ``math.atan`` in the last bit and the G_r product sums in
-another order; ``tests/test_batch_peng.py`` bounds the difference at 1e-9 um).
+another order; ``tests/core/test_batch_peng.py`` bounds the difference at 1e-9 um).
 
 How it stays equal to the scalar plant without a second copy of Peng's law:
 

@@ -20,7 +20,8 @@ __all__ = ['MODE1_B2', 'MODE1_ZETA', 'SPINSTAND_SECTIONS', 'zoh_frequency_respon
 
 # Calibrated with SPINSTAND_GAIN_UM_S2_PER_V and SPINSTAND_DELAY_S (hdd_plant.spinstand.params)
 # so that the Section 6 controller gives the 1460 Hz crossover, 33 deg, 4.7 dB and the 13.6 dB
-# error-rejection peak (docs/spinstand.md, tests/test_spinstand.py re-derives all four figures).
+# error-rejection peak (docs/spinstand.md; tests/core/test_spinstand.py re-derives all four
+# figures).
 MODE1_B2 = 0.408
 """High-frequency gain of the 5.9 kHz section (Peng: 0.8709); residue 1 - b2 (gain margin)."""
 MODE1_ZETA = 0.0256

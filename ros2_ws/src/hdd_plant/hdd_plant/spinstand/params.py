@@ -27,7 +27,7 @@ SPINSTAND_TS_S = 1.0 / 33000.0
 """Sample period of the spin stand's DS1103 loop, s (Section 6)."""
 
 # Calibrated so that the Section 6 controller gives the 1460 Hz crossover, 33 deg and 4.7 dB
-# (docs/spinstand.md, tests/test_spinstand.py re-derives all four figures; the other two are
+# (docs/spinstand.md, tests/core/test_spinstand.py re-derives all four figures; the other two are
 # hdd_plant.spinstand.model.MODE1_B2 and MODE1_ZETA).
 SPINSTAND_GAIN_UM_S2_PER_V = 1.673e7
 """Rigid-body gain K, um/s^2 per V (crossover 1460 Hz)."""

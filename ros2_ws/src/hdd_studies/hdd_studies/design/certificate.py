@@ -17,7 +17,7 @@ H(z) = gamma l C (zI - A)^-1 b, the discrete KYP lemma turns the slack-free ineq
 a circle condition on the matched transfer from u_NL + f to y. :func:`lmi_certified` solves
 (LMI) with cvxpy + Clarabel for given slacks; :func:`fdi_certified` checks (FDI) on a dense
 grid. (FDI) is the limit of (LMI) for vanishing slack, so (LMI) certifies a subset of (FDI);
-the two agree away from the boundary (``tests/test_certificate.py``).
+the two agree away from the boundary (``tests/studies/test_certificate.py``).
 
 Closed forms from (FDI): for each w the inequality is a quadratic in gamma (and in sigma), so
 the largest certified gamma and the smallest certified sigma are extrema over w of its roots.

@@ -21,7 +21,7 @@ numbers come from. :func:`record` writes such a JSON from a tool's output.
 :func:`check` compares every marked block with its rendering, and the nodes' parameter files
 with their generation from the registry (:mod:`hdd_nn.params_files`); :func:`write`
 re-renders both in place. Front end: ``scripts/docs_tables.py [--check] [--write]``;
-``tests/test_docs_tables.py`` runs the check.
+``tests/studies/test_docs_tables.py`` runs the check.
 """
 
 from __future__ import annotations

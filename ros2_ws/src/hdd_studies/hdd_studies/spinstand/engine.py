@@ -3,7 +3,7 @@
 Each batched class is the vectorised twin of a step-by-step core object, written operation by
 operation in the same order, so that run i of a batch reproduces the step-by-step loop sample
 for sample (to rounding: numpy's ``arctan``/``exp`` may differ from ``math``'s in the last bit;
-``tests/test_spinstand_engine.py`` bounds the difference):
+``tests/core/test_spinstand_engine.py`` bounds the difference):
 
 ===============================================  ===========================================
 batched (beside its scalar original)             step-by-step
