@@ -150,7 +150,11 @@ def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
     plant = res.processes['plant']
     assert plant.returncode == 1 and not plant.stopped, plant.stderr
     line = next(ln for ln in plant.stderr.splitlines() if 'error' in ln)
-    assert line.startswith(f'plant: error: timeout: no message on {topic} for step ')
+    assert line.startswith('plant: error: timeout: no message on '), line
+    # The dead peer's topic is named; on a loaded machine the live peer's answer to the same
+    # step may be late too, and is then named beside it.
+    named = line.removeprefix('plant: error: timeout: no message on ').split(' for step ')[0]
+    assert topic in named.split(', '), line
     step = int(line.split('for step ')[1].split()[0])
     assert 0 < step < sc.n_steps
     assert res.processes[victim].returncode == -signal.SIGKILL

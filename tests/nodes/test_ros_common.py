@@ -326,8 +326,8 @@ def test_shutdown_guard_ends_a_hung_teardown(tmp_path, ros_domain, case):
         assert r.returncode == 3
         last = r.stderr.strip().splitlines()[-1]
         assert last == 'stuck: shutdown hung for 0.5 s; exiting with code 3'
-    else:
-        assert r.returncode == 1, r.stderr
+    else:  # the stacks dumped for diagnosis, then the C timer keeps the settled code
+        assert r.returncode == 3, r.stderr
         assert 'Timeout (0:00:05.500000)!' in r.stderr
         assert 'shutdown' in r.stderr  # the stack of the hung teardown
 

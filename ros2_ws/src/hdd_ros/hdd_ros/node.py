@@ -17,6 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from hdd_common import registry
+from hdd_common.exit_timer import ExitTimer
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE
 from hdd_common.params import ParameterError
 from hdd_ros.params import check_params_files
@@ -128,21 +129,32 @@ def shutdown(node: Node | None, node_name: str, code: int,
     * after ``grace_s`` a Python timer says so on stderr and ends the process with ``code``;
       it needs the GIL, which a hang in C code usually releases;
     * after ``grace_s + GIL_HELD_GRACE_S`` faulthandler's C thread, which needs no GIL, dumps
-      every thread's stack to stderr and ends the process with exit code 1: the case of C code
-      spinning with the GIL held, where no Python code can run any more.
+      every thread's stack to stderr, and a POSIX timer (:class:`~hdd_common.exit_timer.ExitTimer`,
+      no Python either) ends the process with ``code`` a second later: the case of C code
+      spinning with the GIL held, where no Python code can run any more. Without POSIX timers
+      faulthandler ends it instead, with exit code 1.
+
+    Everything the run printed is flushed first: an exit from the timers skips Python's own.
     """
     def expire() -> None:
         _say(node_name, f'shutdown hung for {grace_s:g} s; exiting with code {code}')
         sys.stdout.flush()
         os._exit(code)
 
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said there anyway
+            pass
     guard = threading.Timer(grace_s, expire)
     guard.daemon = True
     guard.start()
+    hard = ExitTimer(code, grace_s + GIL_HELD_GRACE_S + 1.0)
+    hard_armed = hard.arm()
     for stream in (sys.stderr, sys.__stderr__):  # the first with a file descriptor
         try:
-            faulthandler.dump_traceback_later(grace_s + GIL_HELD_GRACE_S, exit=True,
-                                              file=stream)
+            faulthandler.dump_traceback_later(grace_s + GIL_HELD_GRACE_S,
+                                              exit=not hard_armed, file=stream)
             break
         except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
             continue
@@ -156,6 +168,7 @@ def shutdown(node: Node | None, node_name: str, code: int,
         context.destroy()
     finally:
         faulthandler.cancel_dump_traceback_later()
+        hard.cancel()
         guard.cancel()
 
 
