@@ -27,6 +27,12 @@ from hdd_bringup.graph import NodeGraph, reserve_domain_id
 # processes with SIGINT would then test nothing. Handled here, children start with SIG_DFL.
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
+# The suite runs the loops on the Python engine (the reference) unless HDD_SERVO_ENGINE says
+# otherwise: then no test process, nor any script a test starts, loads or compiles the numba
+# kernels; tests/core/test_kernels.py and tests/studies/test_engine_studies.py ask for the
+# compiled engine themselves. HDD_SERVO_ENGINE=compiled runs the whole suite on the kernels.
+os.environ.setdefault('HDD_SERVO_ENGINE', 'python')
+
 FAST_TIER = os.environ.get('HDD_SERVO_TEST_TIER', '') == 'fast'
 ROOT_FIXTURES = {'netns_ok', 'hosts'}
 

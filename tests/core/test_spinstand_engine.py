@@ -49,7 +49,7 @@ def test_section6_batch_equals_step_by_step_through_stick_slip():
     plant = BatchSpinStand([s.plant_params() for s in sc], sc[0].n_steps)
     out = run_batch(plant, BatchSos(section6_controller(), 3),
                     BatchRbf([resolve_config('table2-node5')] * 3), _demand(sc),
-                    record=('y', 'pivot'))
+                    record=('y', 'pivot'), engine='python')
     assert plant.zeros > 10
     for i, s in enumerate(sc):
         tr = stepwise_run('section6', s)
@@ -154,6 +154,7 @@ def test_run_batch_validates_its_arguments():
                   record=('y', 'torque'))
     with pytest.raises(ValueError, match='runs'):
         run_batch(plant, BatchSos(section6_controller(), 2), None, np.zeros((2, 5)))
-    run_batch(plant, BatchSos(section6_controller(), 1), None, np.zeros((1, 5)))
+    run_batch(plant, BatchSos(section6_controller(), 1), None, np.zeros((1, 5)),
+              engine='python')
     with pytest.raises(IndexError):
         plant.step(np.zeros(1))

@@ -3,8 +3,8 @@
 The scalar classes stay the reference (:class:`hdd_plant.model.VcmPlant`,
 :class:`hdd_plant.spinstand.SpinStandPlant`; the nodes use them). These functions are their
 statements for numba (:mod:`hdd_common.jit`): the same operations in the same order, so that
-a kernel run reproduces the scalar plant bit for bit (``tests/core/test_kernels.py``). Without
-numba they are plain Python and only the tests call them.
+a kernel run reproduces the scalar plant bit for bit (``tests/core/test_kernels.py``); the
+closed loops that call them are :mod:`hdd_studies.kernels`.
 
 One run's state is a float array ``st`` of length :data:`N_STATE`:
 ``[y_bar um, yd_bar um/s, s, stuck (0/1), T_s um/s^2, head um, f_true V, velocity zeros,
@@ -34,8 +34,8 @@ from hdd_common.jit import njit
 from hdd_plant.peng import PivotLaw
 
 __all__ = [
-    'LAW_FIELDS', 'N_LAW', 'N_STATE', 'flex_product', 'law_row', 'peng_reset', 'peng_run',
-    'peng_step', 'spin_reset', 'spin_run', 'spin_step',
+    'LAW_FIELDS', 'N_LAW', 'N_STATE', 'flex_product', 'law_row', 'peng_step', 'plant_reset',
+    'spin_step',
 ]
 
 #: The fields of a run's law row, in order (K first, then :class:`PivotLaw`'s coefficients).
@@ -297,8 +297,10 @@ def _resolve(st, y, v, rem, u, ku, cyu, s, q, y1, v1, s_sample, bias, friction, 
 
 
 @njit
-def peng_reset(st, z, friction, lw):
-    """``VcmPlant.reset``: at rest at the origin (stuck with friction), G_r at rest."""
+def plant_reset(st, z, friction, lw):
+    """``VcmPlant.reset`` and ``SpinStandPlant.reset`` of the pivot and G_r: at rest at the
+    origin (stuck with friction), G_r at rest (the spin stand's disk sequences are the
+    caller's)."""
     st[:] = 0.0
     st[_S] = 1.0
     st[_STUCK] = 1.0 if friction else 0.0
@@ -411,34 +413,6 @@ def peng_step(st, z, u, n, h, ts, nx, mat, mat_t, work, blas, bias, friction, lw
     return True
 
 
-@njit
-def peng_run(u, n, h, ts, nx, mat, mat_t, blas, bias, friction, lw):
-    """One open-loop run of :func:`peng_step` from reset: u(k), shape (n_steps,), V.
-
-    Returns
-    -------
-    out : ndarray, shape (5, n_steps)
-        y(k+1) um, y_bar(k+1) um, yd_bar(k+1) um/s, f_true(k) V, stuck(k+1) (0/1).
-    ok : bool
-        False if an input was not finite (the run stopped there).
-    """
-    st = np.empty(N_STATE)
-    z = np.empty(mat.shape[1])
-    work = np.empty(nx + 1)
-    peng_reset(st, z, friction, lw)
-    out = np.zeros((5, u.size))
-    for k in range(u.size):
-        if not peng_step(st, z, u[k], n, h, ts, nx, mat, mat_t, work, blas, bias, friction,
-                         lw):
-            return out, False
-        out[0, k] = st[_HEAD]
-        out[1, k] = st[_Y]
-        out[2, k] = st[_V]
-        out[3, k] = st[_FTRUE]
-        out[4, k] = st[_STUCK]
-    return out, True
-
-
 # --------------------------------------------------------------------------------------------
 # The spin stand (hdd_plant.spinstand.SpinStandPlant)
 # --------------------------------------------------------------------------------------------
@@ -532,16 +506,6 @@ def _spin_interval(st, z, u, ku, n, h, i0, iy, iv, bias, friction, lw):
 
 
 @njit
-def spin_reset(st, z, friction, lw):
-    """``SpinStandPlant.reset`` of the pivot and G_r (the disk's sequences are the caller's)."""
-    st[:] = 0.0
-    st[_S] = 1.0
-    st[_STUCK] = 1.0 if friction else 0.0
-    st[_TS] = _static_threshold(0.0, 0.0, lw)
-    z[:] = 0.0
-
-
-@njit
 def spin_step(st, z, u, w, n1, h1, n2, h2, delay, ts, nx, mat, mat_t, work, blas, bias,
               friction, lw):
     """``SpinStandPlant.step``: u(k) from t_k + delay (u(k-1) before), windage w (um/s^2).
@@ -578,31 +542,3 @@ def spin_step(st, z, u, w, n1, h1, n2, h2, delay, ts, nx, mat, mat_t, work, blas
         st[_FTRUE] = 0.0
     st[_UPREV] = u
     return True
-
-
-@njit
-def spin_run(u, wind, n1, h1, n2, h2, delay, ts, nx, mat, mat_t, blas, bias, friction, lw):
-    """One open-loop run of :func:`spin_step` from reset: u(k) and w(k), shape (n_steps,).
-
-    Returns
-    -------
-    out : ndarray, shape (5, n_steps)
-        head(k+1) um, y_bar(k+1) um, yd_bar(k+1) um/s, f_true(k) V, stuck(k+1) (0/1).
-    ok : bool
-        False if an input was not finite (the run stopped there).
-    """
-    st = np.empty(N_STATE)
-    z = np.empty(mat.shape[1])
-    work = np.empty(nx + 1)
-    spin_reset(st, z, friction, lw)
-    out = np.zeros((5, u.size))
-    for k in range(u.size):
-        if not spin_step(st, z, u[k], wind[k], n1, h1, n2, h2, delay, ts, nx, mat, mat_t, work,
-                         blas, bias, friction, lw):
-            return out, False
-        out[0, k] = st[_HEAD]
-        out[1, k] = st[_Y]
-        out[2, k] = st[_V]
-        out[3, k] = st[_FTRUE]
-        out[4, k] = st[_STUCK]
-    return out, True

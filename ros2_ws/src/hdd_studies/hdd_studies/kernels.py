@@ -8,9 +8,12 @@ integrates u_L + u_NL (+ ``u_add``) over the sample.
   bit for bit the Python engine (every kernel is, and the G_r product calls the same BLAS).
 * :func:`run_batch_compiled`: many runs, the engine of
   :func:`hdd_studies.spinstand.engine.run_batch`; runs in parallel over the cores
-  (``numba.prange`` over runs, each run through a block of samples). Equal to the scalar
-  objects stepped one run at a time to rounding: the G_r product is a loop (not BLAS), which
-  adds in another order (``blas=True`` makes it bit for bit, at about half the speed).
+  (``numba.prange`` over runs, each run through a block of samples). Every run is the scalar
+  objects' run bit for bit (by default: the G_r product calls BLAS as they do). With
+  ``blas=False`` the product is a loop, twice as fast, that adds in another order: within
+  1e-15 of the reference in a stable loop, but a loop near instability (the high-gain corner
+  of a design map) amplifies that last bit into visibly other figures, as it does the numpy
+  batch's (whose ``arctan``/``exp`` differ from ``math``'s in the last bit).
 
 Which parts have kernels: the Peng plant (:mod:`hdd_plant.kernels`), the spin stand, the PID
 and SOS controllers (:mod:`hdd_controller.kernels`), the RBF and the leaky integrator
@@ -27,13 +30,13 @@ import numpy as np
 
 from hdd_common.jit import njit, prange
 from hdd_controller.kernels import controller_rows, ctrl_reset, ctrl_update
+from hdd_nn.batch import BatchRbf
 from hdd_nn.kernels import addon_reset, addon_rows, addon_update, batch_addon_rows, n_addon_state
 from hdd_plant.kernels import (
     N_STATE,
     law_row,
-    peng_reset,
     peng_step,
-    spin_reset,
+    plant_reset,
     spin_step,
 )
 
@@ -148,14 +151,6 @@ def _plant_of_batch(plant) -> _Plant:
 # --------------------------------------------------------------------------------------------
 
 @njit
-def _plant_reset(kind, st, z, friction, lw):
-    if kind == PENG:
-        peng_reset(st, z, friction, lw)
-    else:
-        spin_reset(st, z, friction, lw)
-
-
-@njit
 def _plant_y(kind, st, rro, noise, k, i):
     """The plant's measured y(k) of run i (the spin stand's adds run-out and noise)."""
     if kind == PENG:
@@ -186,7 +181,7 @@ def _single(pkind, n, h, ts, n1, h1, n2, h2, delay, nx, mats, mats_t, mat_idx, l
     work = np.empty(nx + 1)
     cst = np.zeros(max(cn, 1))
     ast = np.zeros(2 * m_pad + 2)
-    _plant_reset(pkind, st, z, friction, lw)
+    plant_reset(st, z, friction, lw)
     ctrl_reset(cst)
     addon_reset(ast)
     for k in range(demand.size):
@@ -273,7 +268,7 @@ def _batch(k0, k1, pkind, n, h, ts, n1, h1, n2, h2, delay, nx, mats, mats_t, mat
 @njit(parallel=True)
 def _batch_reset(pkind, pst, pz, cst, ast, laws, friction):
     for i in prange(pst.shape[0]):
-        _plant_reset(pkind, pst[i], pz[i], friction, laws[i])
+        plant_reset(pst[i], pz[i], friction, laws[i])
         ctrl_reset(cst[i])
         addon_reset(ast[i])
 
@@ -343,8 +338,36 @@ def _batch_controller(controller, n_runs: int):
     raise TypeError(f'no compiled kernel for the batched controller {type(controller).__name__}')
 
 
-def batch_plan(plant, controller, nn) -> BatchPlan | str:
-    """The kernels' view of ``run_batch``'s objects, or the reason (one line) there is none."""
+def _not_at_reset(plant, controller, nn, n_steps: int) -> str:
+    """Why the kernels (which start every run from reset) cannot stand in for the objects'
+    own state, or '' if they can: the Python engine continues from wherever the objects are."""
+    from hdd_controller.batch import BatchPid, BatchSos
+    from hdd_nn.batch import BatchLeakyIntegrator
+
+    if getattr(plant, 'k', 0) != 0:
+        return f'the plant has advanced {plant.k} samples'
+    if n_steps > getattr(plant, 'n_steps', n_steps):
+        return f'the plant has {plant.n_steps} drawn samples, the run {n_steps}'
+    if type(controller) is BatchPid:
+        state = (controller._e1, controller._xd, controller._xi)
+    elif type(controller) is BatchSos:
+        state = tuple(controller._s)
+    else:
+        state = ()
+    if any(np.any(x) for x in state):
+        return 'the controller is not at rest'
+    if (type(nn) is BatchRbf and nn._primed) or \
+            (type(nn) is BatchLeakyIntegrator and np.any(nn._f)):
+        return 'the add-on is not at reset'
+    return ''
+
+
+def batch_plan(plant, controller, nn, n_steps: int) -> BatchPlan | str:
+    """The kernels' view of ``run_batch``'s objects for ``n_steps`` samples from reset, or
+    the reason (one line) there is none."""
+    why = _not_at_reset(plant, controller, nn, n_steps)
+    if why:
+        return why
     try:
         p = _plant_of_batch(plant)
         n_runs = plant.n_runs
@@ -372,7 +395,7 @@ def _chunks(n_steps: int, progress: bool, weights: bool) -> list[int]:
 
 
 def run_batch_compiled(plan: BatchPlan, demand_um: np.ndarray, record, y_add_um, u_add_v,
-                       weight_groups, progress, blas: bool = False) -> dict | None:
+                       weight_groups, progress, blas: bool = True) -> dict | None:
     """:func:`hdd_studies.spinstand.engine.run_batch` on the kernels (arguments checked
     there); None if a run met a non-finite input (the caller reruns the Python engine)."""
     n_runs, n_steps = demand_um.shape

@@ -17,8 +17,8 @@ batched (beside its scalar original)             step-by-step
 
 This module keeps the loop that runs them together, :func:`run_batch`, on either engine
 (:mod:`hdd_studies.engine`): the objects above (``'python'``), or the compiled kernels of the
-same parts (``'compiled'``, :func:`hdd_studies.kernels.run_batch_compiled`: every run in
-parallel over the cores, equal to the objects to rounding). A batch with a part that has no
+same parts (``'compiled'``, :func:`hdd_studies.kernels.run_batch_compiled`: the runs in
+parallel over the cores, each the scalar objects' run bit for bit). A batch with a part that has no
 kernel (the disturbance observer, a batch of several add-on kinds) runs on the Python engine.
 
 State arrays have shape (n_runs,) (or (n_runs, m)). The spin stand's stick-slip friction is
@@ -99,9 +99,10 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
         Called as ``progress(k, n_steps)`` every few hundred samples.
     engine : str, optional
         'python' or 'compiled' (None: the process default, :mod:`hdd_studies.engine`). The
-        compiled engine leaves ``plant``, ``controller`` and ``nn`` as they were (it runs on
-        copies of their coefficients); a batch it has no kernel for, or one in which a run
-        meets a non-finite input, runs on the Python engine.
+        compiled engine starts every run from reset and leaves ``plant``, ``controller`` and
+        ``nn`` as they were (it runs on copies of their coefficients); objects that are not
+        at reset, a batch it has no kernel for, or one in which a run meets a non-finite
+        input run on the Python engine.
 
     Returns
     -------
@@ -137,7 +138,7 @@ def run_batch(plant, controller, nn: BatchRbf | None, demand_um: np.ndarray, *,
     if resolve(engine) == 'compiled':
         from hdd_studies.kernels import batch_plan, run_batch_compiled
 
-        plan = batch_plan(plant, controller, nn)
+        plan = batch_plan(plant, controller, nn, n_steps)
         if not isinstance(plan, str):
             res = run_batch_compiled(plan, demand_um, record, y_add_um, u_add_v,
                                      weight_groups, progress)
