@@ -23,6 +23,7 @@ from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_nn.rbf import CONFIG_NAMES
 from hdd_studies.design.loops import LOOP_NAMES
 from hdd_studies.design.map_figure import make_maps
+from hdd_studies.engine import add_engine_argument, engine_from_args
 
 
 def _grid(text: str) -> int:
@@ -42,9 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--grid', type=_grid, default=40, metavar='N', help='N x N cells (40)')
     p.add_argument('--out', type=Path, required=True, metavar='DIR')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the grid as JSON')
+    add_engine_argument(p)
     args = p.parse_args(argv)
     check_output_dir(p, '--out', args.out)
     check_output_path(p, '--json', args.json)
+    engine_from_args(p, args)
     print(make_maps(args.loop, args.nn, args.grid, args.out, args.json).summary())
     return 0
 

@@ -11,6 +11,7 @@ import sys
 
 from hdd_common.cli import OneLineParser, exit_on_failure
 from hdd_nn.rbf import NonFiniteError
+from hdd_studies.engine import add_engine_argument, engine_from_args
 from hdd_studies.section5.cli import (
     add_scenario_arguments,
     controller_from_args,
@@ -26,8 +27,10 @@ MAX_INPROCESS_SAMPLES = 20_000_000  # about 2 GB of trace arrays
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog='simulate.py', description=__doc__)
     add_scenario_arguments(p)
+    add_engine_argument(p)
     args = p.parse_args(argv)
     scenario = scenario_from_args(p, args, max_samples=MAX_INPROCESS_SAMPLES)
+    engine_from_args(p, args)
     with exit_on_failure('simulate.py', (NonFiniteError,)):
         trace = simulate(scenario, substeps=args.substeps,
                          controller=controller_from_args(args, scenario.ts_s))

@@ -18,6 +18,7 @@ from hdd_studies.baselines.config import BaselineStudyConfig
 from hdd_studies.baselines.report import json_summary, write_figures, write_report
 from hdd_studies.baselines.study import run_baseline_study
 from hdd_studies.design.loops import LOOP_NAMES
+from hdd_studies.engine import add_engine_argument, engine_from_args
 from hdd_studies.spinstand.config import StudyConfig
 from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.progress import Progress
@@ -46,6 +47,7 @@ def build_parser(doc: str) -> OneLineParser:
                    help='smoke test: ' + ', '.join(f'{k}={v}' for k, v in QUICK.items())
                    + ' for the Section 6 sweep')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_engine_argument(p)
     return p
 
 
@@ -54,6 +56,7 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace,
     """Check the flags (one-line usage errors through ``p``), run the comparison, write its
     report (naming the command line ``argv``, default ``sys.argv[1:]``), figures and JSON;
     exit code 0."""
+    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json, suffixes=('.json',))  # (inside --out: below)

@@ -15,21 +15,29 @@ from pathlib import Path
 
 from hdd_bringup.graph import GraphError, install_sigterm_handler
 from hdd_bringup.pingpong import peer, pingpong
+from hdd_common import jit
 from hdd_common.cli import OneLineParser, check_output_path, exit_on_failure
 from hdd_common.scenario import StepScenario
 from hdd_studies.bench.figures import (
+    BATCHED_RSPS_TARGET,
+    COMPILED_INPROCESS_SPS_TARGET,
+    COMPILED_MAP_SECTION5_TARGET_S,
+    COMPILED_SPINSTAND_TARGET_S,
     INPROCESS_SPS_TARGET,
     MAP_SECTION5_TARGET_S,
     RATIO_TARGET,
     SPINSTAND_TARGET_S,
     SPS_TARGET,
+    batched_closed_loop,
     batched_peng,
+    compile_times,
     graph_step,
     inprocess_step,
     map_section5,
     spinstand_study,
 )
 from hdd_studies.bench.soak import SOAK_RSS_TARGET_MB, soak
+from hdd_studies.engine import default_engine
 
 __all__ = ['build_parser', 'run']
 
@@ -82,9 +90,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error('--hosts netns: not with --soak')
     install_sigterm_handler()
     if args.design_only:
-        out = {'map_section5_s': map_section5(), **batched_peng()}
-        out['targets'] = {f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s':
-                          out['map_section5_s'] < MAP_SECTION5_TARGET_S}
+        out = _design()
+        out['targets'] = _design_targets(out)
         return _emit(out, args.json)
     if args.soak is not None:
         with exit_on_failure('bench.py', (GraphError,)):
@@ -96,7 +103,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     ts = 1e-4
     scenario = StepScenario(nn='paper-sim', duration_s=args.samples * ts, ts_s=ts)
     runs: dict[str, list[float]] = {'pingpong_rtt_us': [], 'pingpong_executor_rtt_us': [],
-                                    'graph_step_us': [], 'inprocess_step_us': []}
+                                    'graph_step_us': [], 'inprocess_step_us': [],
+                                    'inprocess_python_step_us': []}
     ignored = []
     with contextlib.ExitStack() as stack:
         with exit_on_failure('bench.py', (GraphError, KeyboardInterrupt),
@@ -105,6 +113,32 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if net is not None:
             runs.update({'netns_pingpong_rtt_us': [], 'netns_graph_step_us': []})
         return _bench(args, scenario, runs, ignored, net)
+
+
+def _design() -> dict:
+    """The design-tool and batched-engine figures, on the default engine and on the Python
+    one, and the kernels' compile cost (where numba is installed)."""
+    out = {'map_section5_s': map_section5(),
+           'map_section5_python_s': map_section5(engine='python'),
+           'batched_run_samples_per_s': batched_closed_loop(),
+           'batched_python_run_samples_per_s': batched_closed_loop('python'), **batched_peng()}
+    if jit.AVAILABLE:
+        times = compile_times()
+        out['compile_s'] = {'first': times['compile_first_s'],
+                            'cached': times['compile_cached_s'],
+                            'python_engine': times['compile_python_s']}
+    return out
+
+
+def _design_targets(design: dict) -> dict:
+    out = {f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s':
+           design['map_section5_s'] < MAP_SECTION5_TARGET_S}
+    if default_engine() == 'compiled':
+        out[f'map_section5_s (compiled) < {COMPILED_MAP_SECTION5_TARGET_S:g} s'] = (
+            design['map_section5_s'] < COMPILED_MAP_SECTION5_TARGET_S)
+        out[f'batched (compiled) >= {BATCHED_RSPS_TARGET:g} run-samples/s'] = (
+            design['batched_run_samples_per_s'] >= BATCHED_RSPS_TARGET)
+    return out
 
 
 def _emit(out: dict, json_path: Path | None) -> int:
@@ -152,10 +186,13 @@ def _bench(args, scenario, runs, ignored, net) -> int:
             if not args.no_executor:
                 runs['pingpong_executor_rtt_us'].append(pingpong(args.samples // 4, True))
             runs['inprocess_step_us'].append(inprocess_step(scenario))
+            runs['inprocess_python_step_us'].append(inprocess_step(scenario, 'python'))
             print(f'run {r + 1}/{args.repeats}: ' + ', '.join(
                 f'{k} {v[-1]:.1f}' for k, v in runs.items() if v), flush=True)
-        study_s = None if args.no_spinstand else spinstand_study()
-        design = {'map_section5_s': map_section5(), **batched_peng()}
+        study = {} if args.no_spinstand else {
+            'spinstand_study_s': spinstand_study(),
+            'spinstand_study_python_s': spinstand_study('python')}
+        design = _design()
     med = {k: statistics.median(v) for k, v in runs.items() if v}
     out = dict(med)
     out['graph_samples_per_s'] = 1e6 / med['graph_step_us']
@@ -170,17 +207,25 @@ def _bench(args, scenario, runs, ignored, net) -> int:
             1e6 / med['inprocess_step_us'] >= INPROCESS_SPS_TARGET,
     }
     out['inprocess_samples_per_s'] = 1e6 / med['inprocess_step_us']
+    out['inprocess_python_samples_per_s'] = 1e6 / med['inprocess_python_step_us']
+    out['engine'] = default_engine()
+    if out['engine'] == 'compiled':
+        out['targets'][f'in-process (compiled) >= {COMPILED_INPROCESS_SPS_TARGET:g} samples/s'] \
+            = out['inprocess_samples_per_s'] >= COMPILED_INPROCESS_SPS_TARGET
     if net is not None:
         out['netns_graph_samples_per_s'] = 1e6 / med['netns_graph_step_us']
         out['netns_to_loopback_rtt'] = med['netns_pingpong_rtt_us'] / med['pingpong_rtt_us']
         out['netns_to_loopback_graph'] = med['netns_graph_step_us'] / med['graph_step_us']
-    if study_s is not None:
-        out['spinstand_study_s'] = study_s
+    if study:
+        out.update(study)
+        study_s = study['spinstand_study_s']
         out['targets'][f'spin-stand study < {SPINSTAND_TARGET_S:g} s'] = (
             study_s < SPINSTAND_TARGET_S)
+        if out['engine'] == 'compiled':
+            out['targets'][f'spin-stand study (compiled) < {COMPILED_SPINSTAND_TARGET_S:g} s'] \
+                = study_s < COMPILED_SPINSTAND_TARGET_S
     out.update(design)
-    out['targets'][f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s'] = (
-        design['map_section5_s'] < MAP_SECTION5_TARGET_S)
+    out['targets'].update(_design_targets(design))
     out['runs'] = runs
     out['ignored_messages'] = ignored
     out['setup'] = {

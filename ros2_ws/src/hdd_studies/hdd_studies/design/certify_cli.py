@@ -20,6 +20,7 @@ from hdd_common.cli import OneLineParser, check_output_path
 from hdd_nn.rbf import CONFIG_NAMES, resolve_config
 from hdd_studies.design.certificate import certify, fit_ideal_weights, reference_run
 from hdd_studies.design.loops import LOOP_NAMES, build_loop
+from hdd_studies.engine import add_engine_argument, engine_from_args
 
 __all__ = ['build_parser', 'format_certificate', 'run']
 
@@ -94,12 +95,14 @@ def build_parser(doc: str) -> OneLineParser:
                         'fit, read with the rosbags reader; its f_true is the plant truth')
     p.add_argument('--no-lmi', action='store_true', help='frequency-domain test only')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the verdict as JSON')
+    add_engine_argument(p)
     return p
 
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Check the flags (one-line usage errors through ``p``), certify, print the verdict and
     write its JSON; exit code 0."""
+    engine_from_args(p, args)
     check_output_path(p, '--json', args.json)
     if args.trace is not None and not args.trace.is_file():
         p.error(f'--trace {str(args.trace)!r}: no such file')

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from hdd_common.cli import OneLineParser, check_output_dir, exit_on_failure
+from hdd_studies.engine import add_engine_argument, engine_from_args
 
 __all__ = ['build_parser', 'run']
 
@@ -37,6 +38,7 @@ def build_parser(doc: str) -> OneLineParser:
                    help='new directory for the bags (default bags/sim_study_<date-time>)')
     p.add_argument('--inprocess', action='store_true',
                    help='run the study in this process instead of through the ROS graph')
+    add_engine_argument(p)
     return p
 
 
@@ -49,6 +51,7 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         Exit code: 0; a failed graph run ends the program with one line and 1, Ctrl-C/SIGTERM
         with 130 (:func:`hdd_common.cli.exit_on_failure`).
     """
+    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.bags is not None and args.bags.exists():
         p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')

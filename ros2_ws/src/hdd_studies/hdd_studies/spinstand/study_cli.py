@@ -13,6 +13,7 @@ from pathlib import Path
 from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_nn.rbf import READINGS
 from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
+from hdd_studies.engine import add_engine_argument, engine_from_args
 from hdd_studies.spinstand.config import StudyConfig
 from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.progress import Progress
@@ -116,12 +117,14 @@ def build_parser(doc: str) -> OneLineParser:
     p.add_argument('--no-sensitivity', action='store_true', help='(the default; kept)')
     p.add_argument('--no-figures', action='store_true', help='skip the PNGs')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_engine_argument(p)
     return p
 
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Check the flags (one-line usage errors through ``p``), run the study, write its report,
     figures and JSON, and print the report's path; exit code 0."""
+    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json)  # (inside --out: once --out exists)
