@@ -26,6 +26,17 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   step averages, describing-function runs; figures excluded), once, after the loop figures
   (``--no-spinstand`` skips it).
 
+The studies' loops run on the default engine (:mod:`hdd_studies.engine`: the compiled numba
+kernels where numba is installed) and, in the same run, on the Python engine:
+``inprocess_step_us`` / ``inprocess_python_step_us`` (interleaved),
+``batched_run_samples_per_s`` / ``batched_python_run_samples_per_s`` (the closed Section 5
+loop, NN on, 400 runs of 2000 samples), ``map_section5_s`` / ``map_section5_python_s``,
+``spinstand_study_s`` / ``spinstand_study_python_s``; ``engine`` names the default, and
+``compile_s`` the kernels' cost in a new process (``first``: an empty cache, ``cached``: the
+cache the first wrote, ``python_engine``: the same run without kernels). The compiled engine's
+targets: 1,000,000 samples/s in-process, 10,000,000 run-samples/s batched, the map under
+0.5 s, the study under 15 s.
+
 Every loop figure is the median over ``--repeats`` runs. Targets (2-core machine):
 graph_step_us at most 1.5 x pingpong_rtt_us, at least 3000 samples/s for the graph, at least
 50,000 samples/s in-process, and the spin-stand study in under 120 s.
