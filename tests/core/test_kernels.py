@@ -146,3 +146,26 @@ def test_cache_directory_falls_back_when_the_given_one_cannot_be_written(monkeyp
     monkeypatch.setenv('XDG_CACHE_HOME', str(blocker / 'xdg'))
     monkeypatch.setattr(jit.tempfile, 'gettempdir', lambda: str(blocker / 'tmp'))
     assert jit._cache_dir() is None
+
+
+@needs_numba
+def test_the_loop_sum_of_g_r_stays_within_rounding_of_blas():
+    """``blas=False`` sums the G_r product in another order: last bits only, in a stable
+    loop (Section 5, NN on, stick-slip)."""
+    from hdd_controller.batch import BatchPid
+    from hdd_controller.linear import PidController, PidParams
+    from hdd_plant.batch import BatchVcmPlant
+    from hdd_plant.model import PlantParams
+    from hdd_studies.kernels import batch_plan, run_batch_compiled
+
+    demand = np.zeros((3, 400))
+    demand[:, 10:] = [[0.02], [0.5], [1.0]]
+    out = {}
+    for blas in (True, False):
+        plan = batch_plan(BatchVcmPlant(PlantParams(), 3),
+                          BatchPid(PidController(PidParams()), 3),
+                          BatchRbf([resolve_config('paper-sim')] * 3), 400)
+        out[blas] = run_batch_compiled(plan, demand, ('y', 'u_nn'), None, None, None, None,
+                                       blas=blas)
+    for key in ('y', 'u_nn'):
+        _assert_close(out[False][key], out[True][key], key)
