@@ -169,3 +169,32 @@ def test_the_loop_sum_of_g_r_stays_within_rounding_of_blas():
                                        blas=blas)
     for key in ('y', 'u_nn'):
         _assert_close(out[False][key], out[True][key], key)
+
+
+@needs_numba
+@pytest.mark.graph
+def test_a_process_forked_after_a_parallel_kernel_runs_kernels():
+    """The spin-stand study forks its second process; GNU OpenMP would end such a child."""
+    import os
+
+    def batch():
+        demand = np.ones((2, 30))
+        plant = BatchSpinStand([SpinStandScenario().plant_params()] * 2, 30)
+        return run_batch(plant, BatchSos(section6_controller(), 2), None, demand,
+                         engine='compiled')['y']
+
+    ref = batch()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: the same batch, its bytes back through the pipe
+        os.close(r)
+        try:
+            os.write(w, batch().tobytes())
+        finally:
+            os._exit(0)
+    os.close(w)
+    with os.fdopen(r, 'rb') as f:
+        got = f.read()
+    _, status = os.waitpid(pid, 0)
+    assert status == 0
+    assert np.frombuffer(got).reshape(ref.shape).tolist() == ref.tolist()

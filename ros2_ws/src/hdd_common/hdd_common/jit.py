@@ -14,7 +14,8 @@ the file of the function it compiled, not the modules it calls (a changed
 ``hdd_plant/kernels.py`` would leave a loop of ``hdd_studies/kernels.py`` stale); a new KEY for
 any change of any kernel module rules that out. A directory that cannot be written is skipped
 (the next one is tried); with none, the kernels compile in every process (:data:`CACHE_DIR` is
-then None). No ROS imports.
+then None). The parallel loops run on a fork-safe threading layer (TBB where it is installed,
+else numba's workqueue; ``NUMBA_THREADING_LAYER`` overrides). No ROS imports.
 """
 
 from __future__ import annotations
@@ -93,6 +94,12 @@ else:
     UNAVAILABLE_REASON = ''
     CACHE_DIR = _cache_dir()
     numba.config.CACHE_DIR = CACHE_DIR or ''
+    # The studies fork workers (the spin-stand study's second process); a child forked after
+    # a parallel kernel ran on GNU OpenMP (numba's first choice) is terminated. In the
+    # environment, not only numba.config: numba re-reads its configuration when it compiles.
+    if not os.environ.get('NUMBA_THREADING_LAYER'):
+        os.environ['NUMBA_THREADING_LAYER'] = 'forksafe'
+        numba.config.THREADING_LAYER = 'forksafe'
 
 if AVAILABLE:
     def njit(*args, **kwargs):
