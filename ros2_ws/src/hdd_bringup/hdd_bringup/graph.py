@@ -132,13 +132,19 @@ def node_command(package: str, executable: str, *, params_files: Sequence[str | 
     """
     argv = ([str(executable_path)] if executable_path is not None
             else [python or sys.executable, '-m', f'{package}.{executable}'])
+    return argv + ros_arguments(params_files=params_files, params=params, namespace=namespace)
+
+
+def ros_arguments(*, params_files: Sequence[str | Path] = (),
+                  params: Mapping[str, Any] | None = None, namespace: str = '') -> list[str]:
+    """The ``--ros-args ...`` of one node (see :func:`node_command`; [] if there are none)."""
     ros = []
     for f in params_files:
         ros += ['--params-file', str(f)]
     ros += ros_overrides(params or {})
     if namespace:
         ros += ['-r', f'__ns:={check_namespace(namespace)}']
-    return argv + (['--ros-args', *ros] if ros else [])
+    return ['--ros-args', *ros] if ros else []
 
 
 _NAMESPACE = re.compile(r'^(/[A-Za-z][A-Za-z0-9_]*)+$')
@@ -232,6 +238,7 @@ class _Proc:
         self.out, self.err, self.helper = out, err, helper
         self.stopped = False
         self.ended_s = math.inf
+        self.members: list[str] = []  # the nodes of a composed process (start_composed)
 
     @property
     def pid(self) -> int:
@@ -359,6 +366,26 @@ class NodeGraph:
                                              params=params, executable_path=executable_path,
                                              namespace=namespace))
 
+    def start_composed(self, name: str, members: Mapping[str, Mapping[str, Any]]
+                       ) -> subprocess.Popen:
+        """Start several of :data:`NODES` in one process (:mod:`hdd_bringup.compose`).
+
+        Parameters
+        ----------
+        name : str
+            The process's name (its log files); its results are reported per node, under
+            each node's name, as if each had been a process of its own.
+        members : mapping
+            Node name -> the keyword arguments of :meth:`start_node` (``params_files``,
+            ``params``, ``namespace``).
+        """
+        from hdd_bringup.compose import compose_command
+
+        popen = self.start(name, compose_command(
+            {node: ros_arguments(**kw) for node, kw in members.items()}))
+        self._procs[name].members = list(members)
+        return popen
+
     def pid(self, name: str) -> int:
         """Process id (and process group id) of one process of the graph."""
         return self._procs[name].popen.pid
@@ -408,10 +435,15 @@ class NodeGraph:
             p.stopped = True
         stop_groups(list(self._procs.values()), self.stop_timeout_s, on_signal=mark)
         prev = self.result
+        from hdd_bringup.compose import member_results
+
+        processes = {}
+        for n, p in self._procs.items():
+            r = ProcessResult(n, p.argv, p.popen.returncode, _read(p.out), _read(p.err),
+                              p.stopped, p.helper, p.ended_s)
+            processes.update({m.name: m for m in member_results(r, p.members)})
         self.result = GraphResult(
-            processes={n: ProcessResult(n, p.argv, p.popen.returncode, _read(p.out),
-                                        _read(p.err), p.stopped, p.helper, p.ended_s)
-                       for n, p in self._procs.items()},
+            processes=processes,
             timed_out=timed_out or (prev.timed_out if prev else False),
             interrupted=interrupted or (prev.interrupted if prev else False))
         return self.result

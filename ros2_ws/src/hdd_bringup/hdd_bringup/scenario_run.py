@@ -26,6 +26,9 @@ from hdd_lockstep import pairing
 from hdd_nn.params_files import FILES as TABLE2_FILES
 from hdd_plant.spinstand import SpinStandScenario
 
+COMPOSED = 'composed'
+"""The process name of the nodes of a composed run (``run_scenario(compose=True)``)."""
+
 # --------------------------------------------------------------------------------------------
 # One scenario on the graph
 # --------------------------------------------------------------------------------------------
@@ -156,7 +159,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  executables: Mapping[str, str | Path] | None = None,
                  run_id: str | None = None, placement: Placement | None = None,
                  controller: str = '', run_token: str | None = None,
-                 namespace: str = '') -> GraphRun:
+                 namespace: str = '', compose: bool = False) -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -200,6 +203,11 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     namespace : str
         Run the whole graph under this namespace (``/drive1``; the processes of ``extra``
         must be given it themselves, e.g. ``recorder_command(namespace=...)``).
+    compose : bool
+        Run the nodes in one process (:mod:`hdd_bringup.compose`, named :data:`COMPOSED`),
+        each with its own context, parameters and topics; the processes of ``extra`` (a
+        recorder) stay processes of their own. Not with ``executables`` or ``placement``
+        (both place single nodes). ``result`` still reports every node by its name.
 
     Raises
     ------
@@ -208,6 +216,9 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     KeyboardInterrupt
         After stopping every process.
     """
+    if compose and (executables or placement is not None):
+        raise GraphError('a composed graph runs its nodes in one process: no per-node '
+                         'executables or placement')
     if wall_timeout_s is None:
         wall_timeout_s = startup_timeout_s + 120.0 + scenario.n_steps * 0.01
     token = pairing.new_token() if run_token is None else pairing.check_token(run_token)
@@ -228,9 +239,14 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         (g.log_dir / 'domain_id').write_text(f'{g.domain_id}\n')
         for name, argv in extra:
             g.start(name, argv)
-        for name in params:
-            g.start_node(name, params_files=files[name],
-                         executable_path=(executables or {}).get(name), namespace=namespace)
+        if compose:
+            g.start_composed(COMPOSED, {name: {'params_files': files[name],
+                                               'namespace': namespace} for name in params})
+        else:
+            for name in params:
+                g.start_node(name, params_files=files[name],
+                             executable_path=(executables or {}).get(name),
+                             namespace=namespace)
         result = g.wait(timeout_s=wall_timeout_s)
         if not result.ok:
             raise GraphError('graph run failed:\n' + result.describe(), result)

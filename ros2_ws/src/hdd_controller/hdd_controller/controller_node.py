@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import sys
 
+from rclpy.context import Context
+
 from hdd_common import registry, topics, wire
 from hdd_common.describe import controller_description
 from hdd_common.params import ParamSpec, core_error
@@ -48,8 +50,8 @@ kind's own parameters (a node declares ``kind`` and the parameters of its kind).
 class ControllerNode(ReactiveNode):
     """The controller node (parameters: :data:`PARAMS`)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, context=context)
 
     def configure(self) -> None:
         """Declare and validate the parameters, build the controller, create the topics."""
@@ -88,9 +90,13 @@ class ControllerNode(ReactiveNode):
         self._pub.publish(self._pack(sec, nanosec, u))
 
 
-def main(args: list[str] | None = None) -> int:
-    """Entry point of ``controller_node``; returns the exit code (0, 1, 2 or 130)."""
-    return run_node(ControllerNode, NODE_NAME, args)
+def main(args: list[str] | None = None, context: Context | None = None) -> int:
+    """Entry point of ``controller_node``; returns the exit code (0, 1, 2 or 130).
+
+    ``context``: run in a context of its own (several nodes in one process,
+    :mod:`hdd_bringup.compose`; :func:`hdd_ros.node.run_node`).
+    """
+    return run_node(ControllerNode, NODE_NAME, args, context)
 
 
 if __name__ == '__main__':

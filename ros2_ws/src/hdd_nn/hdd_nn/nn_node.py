@@ -22,6 +22,8 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from rclpy.context import Context
+
 from hdd_common import registry, topics, wire
 from hdd_common.describe import nn_description
 from hdd_common.params import (
@@ -84,8 +86,8 @@ def all_param_names() -> tuple[str, ...]:
 class NnNode(ReactiveNode):
     """The NN add-on node (parameters: ``config``, ``ts_s``, the field overrides, timeouts)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, context=context)
 
     def configure(self) -> None:
         """Declare and validate the parameters, build the add-on, create the topics."""
@@ -146,9 +148,13 @@ class NnNode(ReactiveNode):
                                                  self.nn.weights_v.tolist()))
 
 
-def main(args: list[str] | None = None) -> int:
-    """Entry point of ``nn_node``; returns the exit code (0, 1, 2 or 130)."""
-    return run_node(NnNode, NODE_NAME, args)
+def main(args: list[str] | None = None, context: Context | None = None) -> int:
+    """Entry point of ``nn_node``; returns the exit code (0, 1, 2 or 130).
+
+    ``context``: run in a context of its own (several nodes in one process,
+    :mod:`hdd_bringup.compose`; :func:`hdd_ros.node.run_node`).
+    """
+    return run_node(NnNode, NODE_NAME, args, context)
 
 
 if __name__ == '__main__':

@@ -36,6 +36,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from rclpy.context import Context
+
 from hdd_common import registry
 from hdd_common.describe import new_run_id, plant_description, scenario_line
 from hdd_common.exits import EXIT_OK
@@ -99,8 +101,8 @@ model's own (a node declares ``plant_model`` and ``model_params(plant_model)``).
 class PlantNode(LockstepNode):
     """The plant node (parameters: :data:`PARAMS`)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, context=context)
 
     # -- setup --------------------------------------------------------------------------------
 
@@ -174,9 +176,13 @@ class PlantNode(LockstepNode):
         return f'{self.part.label or self.model}, {sc.n_steps} samples, {scenario_line(sc)}'
 
 
-def main(args: list[str] | None = None) -> int:
-    """Entry point of ``plant_node``; returns the exit code (0, 1, 2 or 130)."""
-    return run_node(PlantNode, NODE_NAME, args)
+def main(args: list[str] | None = None, context: Context | None = None) -> int:
+    """Entry point of ``plant_node``; returns the exit code (0, 1, 2 or 130).
+
+    ``context``: run in a context of its own (several nodes in one process,
+    :mod:`hdd_bringup.compose`; :func:`hdd_ros.node.run_node`).
+    """
+    return run_node(PlantNode, NODE_NAME, args, context)
 
 
 if __name__ == '__main__':

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -22,7 +23,8 @@ from hdd_common.params import ParameterError
 from hdd_ros.params import check_params_files
 from hdd_ros.waiter import LockstepTimeoutError
 
-__all__ = ['LockstepNode', 'NodeError', 'domain_id', 'run_node', 'shutdown', 'wall_deadline']
+__all__ = ['LockstepNode', 'NodeError', 'domain_id', 'gil_watchdog', 'run_node', 'shutdown',
+           'wall_deadline']
 
 
 class NodeError(RuntimeError):
@@ -36,10 +38,10 @@ class LockstepNode(Node):
     subscriptions; ``run`` is the blocking loop and returns the exit code.
     """
 
-    def __init__(self, node_name: str) -> None:
+    def __init__(self, node_name: str, *, context: Context | None = None) -> None:
         # No executor ever spins these nodes (the loop drives its own wait set), so parameter
         # services would leave clients hanging: they are not started.
-        super().__init__(node_name, start_parameter_services=False)
+        super().__init__(node_name, start_parameter_services=False, context=context)
 
     def configure(self) -> None:  # pragma: no cover - abstract
         """Declare parameters, validate them, create the topics."""
@@ -59,9 +61,15 @@ def _say(node_name: str, text: str) -> None:
     sys.stderr.flush()
 
 
-def run_node(node_class: Callable[[], LockstepNode], node_name: str,
-             args: list[str] | None = None) -> int:
+def run_node(node_class: Callable[..., LockstepNode], node_name: str,
+             args: list[str] | None = None, context: Context | None = None) -> int:
     """Standard ``main()`` body: init, configure, run, always destroy and shut down.
+
+    ``context`` (a fresh, uninitialised :class:`rclpy.context.Context`): the node gets a
+    context of its own, initialised from ``args`` (its parameters, remappings and namespace)
+    and without signal handlers, so that several nodes can share one process
+    (:mod:`hdd_bringup.compose`); default: the process's default context, with rclpy's
+    SIGINT/SIGTERM handlers.
 
     Exit codes: 0 when the run ended normally, 1 on a run-time failure (:class:`NodeError`,
     :class:`LockstepTimeoutError`), 2 on an invalid parameter (one line ``<node>: invalid
@@ -74,14 +82,14 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         _say(node_name, f'invalid {exc}')
         return EXIT_USAGE
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, context=context)
     except Exception as exc:  # an unreadable parameter file or malformed --ros-args
         _say(node_name, f'invalid arguments: {" ".join(str(exc).split())}')
         return EXIT_USAGE
     node = None
     code = EXIT_FAILURE  # for an unexpected exception, which propagates with its traceback
     try:
-        node = node_class()
+        node = node_class() if context is None else node_class(context=context)
         node.configure()
         code = node.run()
     except ParameterError as exc:
@@ -104,7 +112,7 @@ def run_node(node_class: Callable[[], LockstepNode], node_name: str,
         _say(node_name, 'interrupted' + node.progress())
         code = EXIT_INTERRUPTED
     finally:
-        shutdown(node, node_name, code)
+        shutdown(node, node_name, code, context=context)
     return code
 
 
@@ -116,7 +124,7 @@ GIL_HELD_GRACE_S = 5.0
 
 
 def shutdown(node: Node | None, node_name: str, code: int,
-             grace_s: float = SHUTDOWN_GRACE_S) -> None:
+             grace_s: float = SHUTDOWN_GRACE_S, context: Context | None = None) -> None:
     """Tear down the node, ``rclpy.try_shutdown()`` and the rcl context, guarded.
 
     The run's outcome is settled before this is called. A rare busy loop inside the DDS
@@ -139,24 +147,34 @@ def shutdown(node: Node | None, node_name: str, code: int,
     guard = threading.Timer(grace_s, expire)
     guard.daemon = True
     guard.start()
-    for stream in (sys.stderr, sys.__stderr__):  # the first with a file descriptor
-        try:
-            faulthandler.dump_traceback_later(grace_s + GIL_HELD_GRACE_S, exit=True,
-                                              file=stream)
-            break
-        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
-            continue
+    # faulthandler's timer is one per process: a node that shares its process (``context``)
+    # leaves it to the host, which arms one over every node's teardown (hdd_bringup.compose).
+    if context is None:
+        gil_watchdog(grace_s + GIL_HELD_GRACE_S)
     try:
         default = rclpy.get_default_context()
-        context = getattr(node, 'context', None) or default
+        context = getattr(node, 'context', None) or context or default
         if node is not None:
             node.destroy_node()
         # Without an argument rclpy also replaces its default context by a fresh one.
         rclpy.try_shutdown(context=None if context is default else context)
         context.destroy()
     finally:
-        faulthandler.cancel_dump_traceback_later()
+        if context is None:
+            faulthandler.cancel_dump_traceback_later()
         guard.cancel()
+
+
+def gil_watchdog(seconds: float) -> None:
+    """Arm faulthandler's C-thread timer: after ``seconds`` it dumps every thread's stack to
+    stderr and ends the process with exit code 1, even while C code holds the GIL
+    (``faulthandler.cancel_dump_traceback_later()`` disarms it)."""
+    for stream in (sys.stderr, sys.__stderr__):  # the first with a file descriptor
+        try:
+            faulthandler.dump_traceback_later(seconds, exit=True, file=stream)
+            return
+        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
+            continue
 
 
 def wall_deadline(timeout_s: float) -> float:

@@ -1,0 +1,239 @@
+"""Several nodes of the graph in one process: the composed graph.
+
+``python -m hdd_bringup.compose --node plant ARGS --node controller ARGS --node nn ARGS`` runs
+each named node (:data:`hdd_bringup.graph.NODES`) in a thread of its own, each with its own
+rclpy context initialised from its own ``ARGS`` (``--ros-args`` with its parameter files,
+``-p`` overrides and namespace): every node keeps its name, parameters, topics, description,
+DDS participant, run token and pairing, and runs exactly the code it runs as a process of its
+own (:func:`hdd_ros.node.run_node`, the node's ``main``). Only the transport changes: Fast DDS
+delivers between endpoints of one process without its shared-memory transport (intraprocess
+delivery, on by default), so a sample crosses no process boundary and wakes no DDS listener
+thread.
+
+The threads share the GIL; each blocks in its own rcl wait set (which releases it) as it does in
+a process of its own, so the protocol logic is unchanged. The host behaves like
+:class:`hdd_bringup.graph.NodeGraph` does for separate processes:
+
+* SIGINT/SIGTERM (rclpy's handler, installed once for the process) triggers every node's wait
+  set guard and shuts every context down: each node says ``interrupted ...`` in its one line;
+* the first node that ends non-zero stops the others the same way, as the orchestrator's
+  SIGINT stops the remaining processes of a graph;
+* the process exits with the code of the first node that ended non-zero (0 if none did), after
+  every node is torn down (a teardown that hangs longer than the nodes' own watchdogs allow ends
+  the process all the same), and prints one JSON line on stdout as its last,
+  ``{"compose": {"plant": {"code": 0, "ended_s": ...}, ...}}`` (``ended_s``:
+  ``time.monotonic()``), from which :class:`~hdd_bringup.graph.NodeGraph` reports every node
+  as if it had been a process.
+
+A bad command line is one line and exit 2 (:data:`hdd_common.exits.EXIT_USAGE`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+
+from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+
+__all__ = ['STATUS_KEY', 'ComposeError', 'compose_command', 'main', 'member_results',
+           'parse_members', 'run_members']
+
+STATUS_KEY = 'compose'
+"""Key of the JSON status line the host prints last on stdout."""
+
+PROG = 'hdd_bringup.compose'
+RESEND_S = 0.5
+"""While nodes are being stopped: SIGINT again every this many seconds, for a node whose
+context was not initialised yet when the first one arrived."""
+
+
+class ComposeError(ValueError):
+    """A bad composition (unknown or repeated node, nothing to run): one line, exit 2."""
+
+
+def _nodes() -> dict[str, tuple[str, str]]:
+    from hdd_bringup.graph import NODES
+    return NODES
+
+
+def compose_command(members: Mapping[str, Sequence[str]], python: str | None = None
+                    ) -> list[str]:
+    """argv of one process that runs ``members`` (node name -> its ROS arguments, e.g.
+    ``['--ros-args', '--params-file', 'p.yaml']``: the arguments after the executable of
+    :func:`hdd_bringup.graph.node_command`)."""
+    argv = [python or sys.executable, '-m', PROG]
+    for name, args in members.items():
+        argv += ['--node', name, *args]
+    return argv
+
+
+def parse_members(argv: Sequence[str]) -> list[tuple[str, list[str]]]:
+    """``--node NAME ARGS ...`` sections of ``argv``: [(name, [name, *ARGS]), ...] (each
+    node's arguments in ``sys.argv`` form, its name first).
+
+    Raises
+    ------
+    ComposeError
+        No ``--node``, an unknown or repeated name, or anything before the first ``--node``.
+    """
+    nodes = _nodes()
+    out: list[tuple[str, list[str]]] = []
+    i = 0
+    argv = list(argv)
+    if not argv or argv[0] != '--node':
+        raise ComposeError('usage: --node NAME [ARGS ...] [--node NAME [ARGS ...] ...], got '
+                           + (repr(argv[0]) if argv else 'nothing'))
+    while i < len(argv):
+        if i + 1 >= len(argv):
+            raise ComposeError('--node needs a node name')
+        name = argv[i + 1]
+        if name not in nodes:
+            raise ComposeError(f"--node {name!r}: must be one of {', '.join(nodes)}")
+        if any(n == name for n, _ in out):
+            raise ComposeError(f'--node {name!r}: given twice (one node of each role)')
+        j = i + 2
+        while j < len(argv) and argv[j] != '--node':
+            j += 1
+        out.append((name, [name, *argv[i + 2:j]]))
+        i = j
+    return out
+
+
+class _Member(threading.Thread):
+    """One node of the process: its module's ``main(args, context)`` in a thread."""
+
+    def __init__(self, name: str, args: list[str], entry) -> None:
+        super().__init__(name=name, daemon=True)
+        self.args, self.entry = args, entry
+        self.code: int | None = None
+        self.ended_s = float('inf')
+
+    def run(self) -> None:
+        from rclpy.context import Context
+
+        try:
+            self.code = self.entry(self.args, context=Context())
+        except BaseException:  # an unexpected error: its traceback (threading's hook) and 1
+            self.code = EXIT_FAILURE
+            raise
+        finally:
+            self.ended_s = time.monotonic()
+
+
+def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str, dict]]:
+    """Run the nodes, each in a thread with a context of its own, until all have ended.
+
+    Returns
+    -------
+    code : int
+        The code of the first node that ended non-zero (0 if none did).
+    status : dict
+        Per node ``{'code': int, 'ended_s': float}``.
+    """
+    from rclpy.signals import SignalHandlerOptions, install_signal_handlers
+
+    from hdd_ros.node import GIL_HELD_GRACE_S, SHUTDOWN_GRACE_S, gil_watchdog
+
+    nodes = _nodes()
+    entries = {}
+    for name, _ in members:
+        package, executable = nodes[name]
+        entries[name] = importlib.import_module(f'{package}.{executable}').main
+    # rclpy's handlers: a signal triggers every node's guard and shuts every context down
+    # (then raises KeyboardInterrupt here, in the main thread, through Python's handler).
+    install_signal_handlers(SignalHandlerOptions.ALL)
+    threads = [_Member(name, args, entries[name]) for name, args in members]
+    for t in threads:
+        t.start()
+    stopping_since: float | None = None
+    last_signal = 0.0
+    while any(t.is_alive() for t in threads):
+        try:
+            for t in threads:
+                t.join(0.02)
+            failed = [t for t in threads if not t.is_alive() and t.code not in (None, EXIT_OK)]
+            now = time.monotonic()
+            if failed and stopping_since is None:
+                stopping_since = now  # the first failure stops the rest
+            if stopping_since is not None and now - last_signal >= RESEND_S:
+                last_signal = now
+                if any(t.is_alive() for t in threads):
+                    os.kill(os.getpid(), signal.SIGINT)
+            if (stopping_since is not None
+                    and now - stopping_since > SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S):
+                alive = ', '.join(t.name for t in threads if t.is_alive())
+                sys.stderr.write(f'{PROG}: {alive} did not stop; exiting\n')
+                break
+        except KeyboardInterrupt:
+            if stopping_since is None:
+                stopping_since = time.monotonic()
+                gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
+            last_signal = time.monotonic()
+    status = {t.name: {'code': EXIT_INTERRUPTED if t.code is None else t.code,
+                       'ended_s': t.ended_s} for t in threads}
+    ended = sorted((t for t in threads if t.code not in (None, EXIT_OK)),
+                   key=lambda t: t.ended_s)
+    code = ended[0].code if ended else (EXIT_OK if all(t.code == EXIT_OK for t in threads)
+                                        else EXIT_INTERRUPTED)
+    return code, status
+
+
+def member_results(result, members: Sequence[str]) -> list:
+    """The :class:`~hdd_bringup.graph.ProcessResult` of every node of a composed process
+    ``result`` (from its status line; each node's stderr: its own lines, ``NAME: ...`` and
+    its logger's; lines of no node go to the first that failed). ``[result]`` itself for a
+    plain process, or a composed one that ended without its status line (killed)."""
+    from hdd_bringup.graph import ProcessResult
+
+    status = None
+    for line in reversed(result.stdout.splitlines()):
+        if line.startswith('{"' + STATUS_KEY + '"'):
+            status = json.loads(line)[STATUS_KEY]
+            break
+    if not members or status is None or set(status) != set(members):
+        return [result]
+    marks = {m: (f'{m}: ', re.compile(rf'\[(?:[\w.]+\.)?{m}\]')) for m in members}
+    lines: dict[str | None, list[str]] = {m: [] for m in [*members, None]}
+    for line in result.stderr.splitlines():
+        owner = next((m for m, (head, logger) in marks.items()
+                      if line.startswith(head) or logger.search(line)), None)
+        lines[owner].append(line)
+    failed = sorted((m for m in members if status[m]['code'] != EXIT_OK),
+                    key=lambda m: status[m]['ended_s'])
+    if failed:
+        lines[failed[0]] += lines[None]
+    return [ProcessResult(m, result.argv, status[m]['code'], result.stdout,
+                          '\n'.join(lines[m]) + '\n' if lines[m] else '', result.stopped,
+                          result.helper, status[m]['ended_s'])
+            for m in members]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The host process: ``--node NAME ARGS ...`` (see the module docstring)."""
+    try:
+        members = parse_members(sys.argv[1:] if argv is None else argv)
+    except ComposeError as exc:
+        sys.stderr.write(f'{PROG}: error: {exc}\n')
+        return EXIT_USAGE
+    try:
+        code, status = run_members(members)
+    finally:
+        sys.stderr.flush()
+    print(json.dumps({STATUS_KEY: status}), flush=True)
+    return code
+
+
+if __name__ == '__main__':
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # The nodes' threads are done (or stuck in a teardown the watchdog gave up on): no
+    # interpreter finalisation that could wait for them.
+    os._exit(code)
