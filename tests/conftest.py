@@ -105,6 +105,22 @@ def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
         time.sleep(0.02)
 
 
+def domain_processes(domain: int) -> list[int]:
+    """Pids of the live processes on ROS domain ``domain`` (from their environment)."""
+    pids = []
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            env = (d / 'environ').read_bytes().split(b'\0')
+            state = (d / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except OSError:
+            continue
+        if f'ROS_DOMAIN_ID={domain}'.encode() in env and state != 'Z':
+            pids.append(int(d.name))
+    return pids
+
+
 def script_command(name: str, *args: str) -> list[str]:
     """argv of ``scripts/<name>``."""
     return [sys.executable, str(REPO / 'scripts' / name), *args]
@@ -116,3 +132,19 @@ def clean_env(ros_domain):
     env = dict(os.environ)
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
+
+
+@pytest.fixture
+def composed_graph(ros_domain, tmp_path):
+    """Runs one scenario with plant, controller and NN as nodes of one process
+    (``run_scenario(scenario, compose=True, **kw)``, :mod:`hdd_bringup.compose`) on the test's
+    domain, its logs under ``tmp_path / 'composed'``; returns the
+    :class:`~hdd_bringup.scenario_run.GraphRun`. Every process is stopped at the end of the
+    run, whatever happened."""
+    from hdd_bringup.scenario_run import run_scenario
+
+    def run(scenario, **kw):
+        kw.setdefault('domain_id', ros_domain)
+        kw.setdefault('log_dir', tmp_path / 'composed')
+        return run_scenario(scenario, compose=True, **kw)
+    return run

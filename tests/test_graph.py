@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import domain_processes as _graph_processes
 from conftest import gated_command, peer_command, script_command, wait_for_file
 
 from hdd_bringup.graph import NODES, GraphError, NodeGraph, node_command
@@ -379,21 +380,6 @@ def test_run_graph_domain_id_is_reserved_like_the_default(clean_env, ros_domain)
     assert r.stderr.strip() == (f'run_graph.py: error: --domain-id {ros_domain} is reserved '
                                 'by another run on this machine')
 
-
-def _graph_processes(domain: int) -> list[int]:
-    """Pids of live processes on ROS domain ``domain`` (from their environment)."""
-    pids = []
-    for d in Path('/proc').iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            env = (d / 'environ').read_bytes().split(b'\0')
-            if f'ROS_DOMAIN_ID={domain}'.encode() in env and (d / 'stat').read_text().split(
-                    ')')[1].split()[0] != 'Z':
-                pids.append(int(d.name))
-        except OSError:
-            continue
-    return pids
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])

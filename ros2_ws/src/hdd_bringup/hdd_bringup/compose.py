@@ -114,6 +114,8 @@ class _Member(threading.Thread):
         self.args, self.entry = args, entry
         self.code: int | None = None
         self.ended_s = float('inf')
+        self.done = False  # polled: Thread.join interrupted by a signal can lose track of a
+        # running thread (Python 3.11 marks it stopped), and signals arrive here by design
 
     def run(self) -> None:
         from rclpy.context import Context
@@ -125,6 +127,7 @@ class _Member(threading.Thread):
             raise
         finally:
             self.ended_s = time.monotonic()
+            self.done = True
 
 
 def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str, dict]]:
@@ -154,21 +157,21 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
         t.start()
     stopping_since: float | None = None
     last_signal = 0.0
-    while any(t.is_alive() for t in threads):
+    while not all(t.done for t in threads):
         try:
-            for t in threads:
-                t.join(0.02)
-            failed = [t for t in threads if not t.is_alive() and t.code not in (None, EXIT_OK)]
+            time.sleep(0.02)
+            failed = [t for t in threads if t.done and t.code != EXIT_OK]
             now = time.monotonic()
             if failed and stopping_since is None:
                 stopping_since = now  # the first failure stops the rest
+                gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
             if stopping_since is not None and now - last_signal >= RESEND_S:
                 last_signal = now
-                if any(t.is_alive() for t in threads):
+                if not all(t.done for t in threads):
                     os.kill(os.getpid(), signal.SIGINT)
             if (stopping_since is not None
                     and now - stopping_since > SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S):
-                alive = ', '.join(t.name for t in threads if t.is_alive())
+                alive = ', '.join(t.name for t in threads if not t.done)
                 sys.stderr.write(f'{PROG}: {alive} did not stop; exiting\n')
                 break
         except KeyboardInterrupt:

@@ -79,6 +79,11 @@ def build_parser(doc: str) -> OneLineParser:
     g.add_argument('--discovery', choices=('subnet', 'static'),
                    help="with --hosts netns: 'subnet' (multicast on the bridge, default) or "
                         "'static' (ROS_STATIC_PEERS, multicast off)")
+    g.add_argument('--compose', action='store_true',
+                   help='run plant, controller and NN as nodes of one process (each its own '
+                        'node, parameters and topics; a recorder stays a process of its own): '
+                        'about half the time per sample or less, on one host only; not with '
+                        '--hosts netns (docs/topics.md, When to compose)')
     g.add_argument('--cleanup', action='store_true',
                    help='only remove the network namespaces left by --hosts netns runs whose '
                         'orchestrator is gone (e.g. killed with SIGKILL), and exit')
@@ -125,6 +130,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             p.error(f'--{flag.replace("_", "-")} must be positive, got {getattr(args, flag)}')
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error(f'--domain-id must lie in [0, 232], got {args.domain_id}')
+    if args.compose and args.hosts != 'local':
+        p.error('--compose: one process on one host, not with --hosts netns')
     if args.discovery is not None and args.hosts != 'netns':
         p.error('--discovery: only with --hosts netns')
     if args.namespace:
@@ -148,7 +155,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     graph_kw = dict(substeps=args.substeps, timeout_s=args.timeout,
                     startup_timeout_s=args.startup_timeout, domain_id=args.domain_id,
                     log_dir=args.log_dir, controller=args.controller,
-                    namespace=args.namespace, run_token=args.run_token)
+                    namespace=args.namespace, run_token=args.run_token,
+                    compose=args.compose)
     with contextlib.ExitStack() as stack:
         # Under a namespace a domain is shared by design (each graph its own namespace and
         # run token); without one an explicit domain is reserved like the default one.
@@ -217,6 +225,7 @@ def _run(args, scenario, graph_kw) -> int:
           f"{odd['foreign']}, malformed {odd['malformed']}{rec}, ROS_DOMAIN_ID={run.domain_id}"
           + (f', namespace {args.namespace}' if args.namespace else '')
           + (f", run_token {s['run_token']}" if s.get('run_token') else '')
+          + (', composed (one process)' if args.compose else '')
           + (f", hosts netns ({graph_kw['placement'].discovery} discovery)"
              if 'placement' in graph_kw else ''))
     if args.bag is not None:

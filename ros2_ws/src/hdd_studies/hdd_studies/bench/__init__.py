@@ -9,6 +9,12 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   (message objects, callbacks), for comparison;
 * ``graph_step_us``: the plant/controller/NN graph's wall time per sample with the NN on
   (measured by the plant from step 0 to the last step, without start-up and handshake);
+* ``composed_graph_step_us``: the same graph with the three nodes in one process
+  (:mod:`hdd_bringup.compose`; each its own node, context and topics), target at most half
+  ``graph_step_us``;
+* the step breakdown: ``graph_one_peer_step_us`` (the graph without the NN: plant and
+  controller only) and ``recorded_graph_step_us`` (with the recorder in the lockstep, every
+  step also waiting for its acknowledgement of the previous sample);
 * ``inprocess_step_us``: :func:`hdd_studies.section5.loop.simulate` per sample, same scenario;
 * ``--hosts netns`` (root): also ``netns_pingpong_rtt_us`` and ``netns_graph_step_us``, the
   same two measurements with every process in a network namespace of its own (one veth-bridge
@@ -27,8 +33,9 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   (``--no-spinstand`` skips it).
 
 Every loop figure is the median over ``--repeats`` runs. Targets (2-core machine):
-graph_step_us at most 1.5 x pingpong_rtt_us, at least 3000 samples/s for the graph, at least
-50,000 samples/s in-process, and the spin-stand study in under 120 s.
+graph_step_us at most 1.25 x pingpong_rtt_us, composed_graph_step_us at most 0.5 x
+graph_step_us, at least 3000 samples/s for the graph, at least 50,000 samples/s in-process,
+and the spin-stand study in under 120 s.
 
 Modules: :mod:`hdd_bringup.pingpong` (the ping-pong peers, below this package),
 :mod:`~hdd_studies.bench.figures` (the loop and design-tool figures),

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import platform
@@ -18,6 +19,7 @@ from hdd_bringup.pingpong import peer, pingpong
 from hdd_common.cli import OneLineParser, check_output_path, exit_on_failure
 from hdd_common.scenario import StepScenario
 from hdd_studies.bench.figures import (
+    COMPOSED_RATIO_TARGET,
     INPROCESS_SPS_TARGET,
     MAP_SECTION5_TARGET_S,
     RATIO_TARGET,
@@ -27,6 +29,7 @@ from hdd_studies.bench.figures import (
     graph_step,
     inprocess_step,
     map_section5,
+    recorded_graph_step,
     spinstand_study,
 )
 from hdd_studies.bench.soak import SOAK_RSS_TARGET_MB, soak
@@ -96,7 +99,9 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     ts = 1e-4
     scenario = StepScenario(nn='paper-sim', duration_s=args.samples * ts, ts_s=ts)
     runs: dict[str, list[float]] = {'pingpong_rtt_us': [], 'pingpong_executor_rtt_us': [],
-                                    'graph_step_us': [], 'inprocess_step_us': []}
+                                    'graph_step_us': [], 'composed_graph_step_us': [],
+                                    'graph_one_peer_step_us': [], 'recorded_graph_step_us': [],
+                                    'inprocess_step_us': []}
     ignored = []
     with contextlib.ExitStack() as stack:
         with exit_on_failure('bench.py', (GraphError, KeyboardInterrupt),
@@ -137,6 +142,7 @@ def _count_odd(s: dict) -> int:
 
 
 def _bench(args, scenario, runs, ignored, net) -> int:
+    one_peer = dataclasses.replace(scenario, nn='off')
     with exit_on_failure('bench.py', (GraphError,), interrupted='interrupted'):
         for r in range(args.repeats):
             runs['pingpong_rtt_us'].append(pingpong(args.samples))
@@ -149,6 +155,15 @@ def _bench(args, scenario, runs, ignored, net) -> int:
                 s = graph_step(scenario, placement=net)
                 runs['netns_graph_step_us'].append(s['step_us'])
                 ignored.append(_count_odd(s))
+            # The composed graph, then the step breakdown: one peer (no NN), and every step
+            # waiting for the recorder's acknowledgement too.
+            for key, summary in (
+                    ('composed_graph_step_us', lambda: graph_step(scenario, compose=True)),
+                    ('graph_one_peer_step_us', lambda: graph_step(one_peer)),
+                    ('recorded_graph_step_us', lambda: recorded_graph_step(scenario))):
+                s = summary()
+                runs[key].append(s['step_us'])
+                ignored.append(_count_odd(s))
             if not args.no_executor:
                 runs['pingpong_executor_rtt_us'].append(pingpong(args.samples // 4, True))
             runs['inprocess_step_us'].append(inprocess_step(scenario))
@@ -160,12 +175,18 @@ def _bench(args, scenario, runs, ignored, net) -> int:
     out = dict(med)
     out['graph_samples_per_s'] = 1e6 / med['graph_step_us']
     out['graph_to_pingpong'] = med['graph_step_us'] / med['pingpong_rtt_us']
+    out['composed_graph_samples_per_s'] = 1e6 / med['composed_graph_step_us']
+    out['composed_to_graph'] = med['composed_graph_step_us'] / med['graph_step_us']
+    out['one_peer_to_pingpong'] = med['graph_one_peer_step_us'] / med['pingpong_rtt_us']
+    out['recorded_to_graph'] = med['recorded_graph_step_us'] / med['graph_step_us']
     if 'pingpong_executor_rtt_us' in med:
         out['executor_to_waitset'] = med['pingpong_executor_rtt_us'] / med['pingpong_rtt_us']
     out['targets'] = {
         f'graph_step_us <= {RATIO_TARGET} x pingpong_rtt_us':
             out['graph_to_pingpong'] <= RATIO_TARGET,
         f'graph >= {SPS_TARGET:g} samples/s': out['graph_samples_per_s'] >= SPS_TARGET,
+        f'composed_graph_step_us <= {COMPOSED_RATIO_TARGET} x graph_step_us':
+            out['composed_to_graph'] <= COMPOSED_RATIO_TARGET,
         f'in-process >= {INPROCESS_SPS_TARGET:g} samples/s':
             1e6 / med['inprocess_step_us'] >= INPROCESS_SPS_TARGET,
     }

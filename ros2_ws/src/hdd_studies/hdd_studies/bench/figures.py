@@ -11,20 +11,34 @@ from hdd_bringup.scenario_run import run_scenario
 from hdd_common.scenario import StepScenario
 from hdd_studies.section5.loop import simulate
 
-__all__ = ['INPROCESS_SPS_TARGET', 'MAP_SECTION5_TARGET_S', 'RATIO_TARGET', 'SPINSTAND_TARGET_S',
-           'SPS_TARGET', 'batched_peng', 'graph_step', 'inprocess_step', 'map_section5',
-           'spinstand_study']
+__all__ = ['COMPOSED_RATIO_TARGET', 'INPROCESS_SPS_TARGET', 'MAP_SECTION5_TARGET_S',
+           'RATIO_TARGET', 'SPINSTAND_TARGET_S', 'SPS_TARGET', 'batched_peng', 'graph_step',
+           'inprocess_step', 'map_section5', 'recorded_graph_step', 'spinstand_study']
 
-RATIO_TARGET = 1.5
+RATIO_TARGET = 1.25
+COMPOSED_RATIO_TARGET = 0.5
 SPS_TARGET = 3000.0
 INPROCESS_SPS_TARGET = 50000.0
 SPINSTAND_TARGET_S = 120.0
 MAP_SECTION5_TARGET_S = 30.0
 
 
-def graph_step(scenario: StepScenario, placement=None) -> dict:
-    """The plant's summary of one graph run (``step_us`` etc.)."""
-    return run_scenario(scenario, placement=placement).summary
+def graph_step(scenario: StepScenario, placement=None, **graph_kw) -> dict:
+    """The plant's summary of one graph run (``step_us`` etc.); ``graph_kw`` go to
+    :func:`~hdd_bringup.scenario_run.run_scenario` (``compose=True``: the composed graph)."""
+    return run_scenario(scenario, placement=placement, **graph_kw).summary
+
+
+def recorded_graph_step(scenario: StepScenario, **graph_kw) -> dict:
+    """The plant's summary of one graph run with the recorder in the lockstep (each step
+    waits for its acknowledgement of the previous sample), into a temporary bag."""
+    import tempfile
+    from pathlib import Path
+
+    from hdd_studies.section5.graph_study import run_recorded
+
+    with tempfile.TemporaryDirectory(prefix='hdd_bench_bag_') as d:
+        return run_recorded(scenario, Path(d) / 'bag', **graph_kw).summary
 
 
 def inprocess_step(scenario: StepScenario) -> float:
