@@ -30,6 +30,7 @@ A bad command line is one line and exit 2 (:data:`hdd_common.exits.EXIT_USAGE`).
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import json
 import os
@@ -130,6 +131,13 @@ class _Member(threading.Thread):
             self.done = True
 
 
+def _gil_watchdog(seconds: float) -> None:
+    """faulthandler's C-thread timer over the nodes' teardown (one per process, so the host's,
+    not each node's: :func:`hdd_ros.node.shutdown`): after ``seconds`` it dumps every thread's
+    stack to stderr and ends the process with exit code 1, even while C code holds the GIL."""
+    faulthandler.dump_traceback_later(seconds, exit=True)  # the host's stderr is a file
+
+
 def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str, dict]]:
     """Run the nodes, each in a thread with a context of its own, until all have ended.
 
@@ -142,7 +150,7 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
     """
     from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 
-    from hdd_ros.node import GIL_HELD_GRACE_S, SHUTDOWN_GRACE_S, gil_watchdog
+    from hdd_ros.node import GIL_HELD_GRACE_S, SHUTDOWN_GRACE_S
 
     nodes = _nodes()
     entries = {}
@@ -157,14 +165,18 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
         t.start()
     stopping_since: float | None = None
     last_signal = 0.0
+    armed = False
     while not all(t.done for t in threads):
         try:
             time.sleep(0.02)
+            if not armed and any(t.done for t in threads):
+                # the run is ending: the others' teardowns follow within the nodes' own grace
+                armed = True
+                _gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
             failed = [t for t in threads if t.done and t.code != EXIT_OK]
             now = time.monotonic()
             if failed and stopping_since is None:
                 stopping_since = now  # the first failure stops the rest
-                gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
             if stopping_since is not None and now - last_signal >= RESEND_S:
                 last_signal = now
                 if not all(t.done for t in threads):
@@ -177,7 +189,8 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
         except KeyboardInterrupt:
             if stopping_since is None:
                 stopping_since = time.monotonic()
-                gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
+                armed = True
+                _gil_watchdog(2 * (SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S))
             last_signal = time.monotonic()
     status = {t.name: {'code': EXIT_INTERRUPTED if t.code is None else t.code,
                        'ended_s': t.ended_s} for t in threads}

@@ -23,8 +23,7 @@ from hdd_common.params import ParameterError
 from hdd_ros.params import check_params_files
 from hdd_ros.waiter import LockstepTimeoutError
 
-__all__ = ['LockstepNode', 'NodeError', 'domain_id', 'gil_watchdog', 'run_node', 'shutdown',
-           'wall_deadline']
+__all__ = ['LockstepNode', 'NodeError', 'domain_id', 'run_node', 'shutdown', 'wall_deadline']
 
 
 class NodeError(RuntimeError):
@@ -138,6 +137,10 @@ def shutdown(node: Node | None, node_name: str, code: int,
     * after ``grace_s + GIL_HELD_GRACE_S`` faulthandler's C thread, which needs no GIL, dumps
       every thread's stack to stderr and ends the process with exit code 1: the case of C code
       spinning with the GIL held, where no Python code can run any more.
+
+    ``context``: the node's own context, in a process it shares with other nodes
+    (:mod:`hdd_bringup.compose`); faulthandler's timer is one per process, so the host arms
+    it over every node's teardown and this leaves it alone.
     """
     def expire() -> None:
         _say(node_name, f'shutdown hung for {grace_s:g} s; exiting with code {code}')
@@ -147,10 +150,14 @@ def shutdown(node: Node | None, node_name: str, code: int,
     guard = threading.Timer(grace_s, expire)
     guard.daemon = True
     guard.start()
-    # faulthandler's timer is one per process: a node that shares its process (``context``)
-    # leaves it to the host, which arms one over every node's teardown (hdd_bringup.compose).
-    if context is None:
-        gil_watchdog(grace_s + GIL_HELD_GRACE_S)
+    own_process = context is None
+    for stream in (sys.stderr, sys.__stderr__) if own_process else ():  # the first with an fd
+        try:
+            faulthandler.dump_traceback_later(grace_s + GIL_HELD_GRACE_S, exit=True,
+                                              file=stream)
+            break
+        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
+            continue
     try:
         default = rclpy.get_default_context()
         context = getattr(node, 'context', None) or context or default
@@ -160,21 +167,9 @@ def shutdown(node: Node | None, node_name: str, code: int,
         rclpy.try_shutdown(context=None if context is default else context)
         context.destroy()
     finally:
-        if context is None:
+        if own_process:
             faulthandler.cancel_dump_traceback_later()
         guard.cancel()
-
-
-def gil_watchdog(seconds: float) -> None:
-    """Arm faulthandler's C-thread timer: after ``seconds`` it dumps every thread's stack to
-    stderr and ends the process with exit code 1, even while C code holds the GIL
-    (``faulthandler.cancel_dump_traceback_later()`` disarms it)."""
-    for stream in (sys.stderr, sys.__stderr__):  # the first with a file descriptor
-        try:
-            faulthandler.dump_traceback_later(seconds, exit=True, file=stream)
-            return
-        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
-            continue
 
 
 def wall_deadline(timeout_s: float) -> float:
