@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import domain_processes, script_command
+from helpers import domain_processes, script_command
 
 from hdd_bag import bag as hbag
 from hdd_bringup import compose
