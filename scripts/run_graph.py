@@ -12,8 +12,8 @@ namespace of its own, as separate hosts joined by a private bridge, DDS over UDP
 discovering each other by multicast (``--discovery subnet``) or static peers (``static``); every
 namespace is removed at the end (``hdd_bringup.netns``, ``docs/deployment.md``). ``--compose``
 runs plant, controller and NN as nodes of one process (``hdd_bringup.compose``: each its own
-node, parameters, topics and pairing; the recorder of ``--bag`` stays a process), in about half
-the time per sample or less, on one host. Exit status: 0
+node, parameters, topics and pairing; the recorder of ``--bag`` stays a process), in less time
+per sample, on one host. Exit status: 0
 success, 1 a node failed (or the namespaces could not be made), 2 usage error, 130 interrupted.
 """
 

@@ -82,7 +82,7 @@ def build_parser(doc: str) -> OneLineParser:
     g.add_argument('--compose', action='store_true',
                    help='run plant, controller and NN as nodes of one process (each its own '
                         'node, parameters and topics; a recorder stays a process of its own): '
-                        'about half the time per sample or less, on one host only; not with '
+                        'less time per sample, on one host only; not with '
                         '--hosts netns (docs/topics.md, When to compose)')
     g.add_argument('--cleanup', action='store_true',
                    help='only remove the network namespaces left by --hosts netns runs whose '
