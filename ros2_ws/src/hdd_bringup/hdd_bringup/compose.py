@@ -138,6 +138,15 @@ def _gil_watchdog(seconds: float) -> None:
     faulthandler.dump_traceback_later(seconds, exit=True)  # the host's stderr is a file
 
 
+def _ignore_signals() -> None:
+    """Once every node has ended: a SIGINT still in flight (sent to stop the others) or a late
+    one must not interrupt the host before its status line (a KeyboardInterrupt there would
+    end it with a traceback and no status); a signal already pending runs the handler now
+    installed, which ignores it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str, dict]]:
     """Run the nodes, each in a thread with a context of its own, until all have ended.
 
@@ -166,8 +175,11 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
     stopping_since: float | None = None
     last_signal = 0.0
     armed = False
-    while not all(t.done for t in threads):
+    while True:
         try:
+            if all(t.done for t in threads):
+                _ignore_signals()
+                break
             time.sleep(0.02)
             if not armed and any(t.done for t in threads):
                 # the run is ending: the others' teardowns follow within the nodes' own grace
@@ -185,6 +197,7 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
                     and now - stopping_since > SHUTDOWN_GRACE_S + GIL_HELD_GRACE_S):
                 alive = ', '.join(t.name for t in threads if not t.done)
                 sys.stderr.write(f'{PROG}: {alive} did not stop; exiting\n')
+                _ignore_signals()
                 break
         except KeyboardInterrupt:
             if stopping_since is None:
