@@ -100,16 +100,16 @@ class PlantLoop:
         self.k = 0
         self.trace = (TraceWriter(self.trace_path, None if self.collect_nn else 0)
                       if self.trace_path is not None else None)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.thread_time()
         try:
             self._loop()
-            loop_s = time.perf_counter() - t0
+            loop_s, loop_cpu_s = time.perf_counter() - t0, time.thread_time() - cpu0
             self._finish()
         except BaseException:
             self._close_trace(self._summary(time.perf_counter() - t0), complete=False)
             self._stop_on_collision(self.k)
             raise
-        summary = self._summary(loop_s)
+        summary = self._summary(loop_s, loop_cpu_s)
         self._close_trace(summary, complete=True)
         return summary
 
@@ -126,7 +126,10 @@ class PlantLoop:
             return f' during the start handshake of run {self.run_id}'
         return f' at step {self.k} of {self.scenario.n_steps} (run {self.run_id})'
 
-    def _summary(self, loop_s: float) -> dict:
+    def _summary(self, loop_s: float, loop_cpu_s: float | None = None) -> dict:
+        # step_cpu_us: CPU time of the plant's loop thread per sample (its share of the step;
+        # the rest is waiting for the peers), read once before and once after the loop; None
+        # for a run that did not complete
         return {
             'run_id': self.run_id,
             'run_token': self.run_token,
@@ -134,6 +137,8 @@ class PlantLoop:
             'samples': self.k,
             'loop_wall_s': loop_s,
             'step_us': loop_s / max(self.k, 1) * 1e6,
+            'step_cpu_us': (None if loop_cpu_s is None
+                            else loop_cpu_s / max(self.k, 1) * 1e6),
             'handshake_wall_s': self.master.handshake_s,
             **self.waiter.counts(),
             'late_hellos': self.waiter.late_hellos,

@@ -14,7 +14,9 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
   ``graph_step_us``;
 * the step breakdown: ``graph_one_peer_step_us`` (the graph without the NN: plant and
   controller only) and ``recorded_graph_step_us`` (with the recorder in the lockstep, every
-  step also waiting for its acknowledgement of the previous sample);
+  step also waiting for its acknowledgement of the previous sample), ``graph_plant_cpu_us``
+  and ``composed_plant_cpu_us`` (CPU time of the plant's loop thread per sample, from its
+  summary's ``step_cpu_us``: the plant's own share of a step, the rest is waiting);
 * ``inprocess_step_us``: :func:`hdd_studies.section5.loop.simulate` per sample, same scenario;
 * ``--hosts netns`` (root): also ``netns_pingpong_rtt_us`` and ``netns_graph_step_us``, the
   same two measurements with every process in a network namespace of its own (one veth-bridge

@@ -101,6 +101,7 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     runs: dict[str, list[float]] = {'pingpong_rtt_us': [], 'pingpong_executor_rtt_us': [],
                                     'graph_step_us': [], 'composed_graph_step_us': [],
                                     'graph_one_peer_step_us': [], 'recorded_graph_step_us': [],
+                                    'graph_plant_cpu_us': [], 'composed_plant_cpu_us': [],
                                     'inprocess_step_us': []}
     ignored = []
     with contextlib.ExitStack() as stack:
@@ -150,6 +151,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
                 runs['netns_pingpong_rtt_us'].append(pingpong(args.samples, placement=net))
             s = graph_step(scenario)
             runs['graph_step_us'].append(s['step_us'])
+            runs['graph_plant_cpu_us'].append(s['step_cpu_us'])
             ignored.append(_count_odd(s))
             if net is not None:
                 s = graph_step(scenario, placement=net)
@@ -163,6 +165,8 @@ def _bench(args, scenario, runs, ignored, net) -> int:
                     ('recorded_graph_step_us', lambda: recorded_graph_step(scenario))):
                 s = summary()
                 runs[key].append(s['step_us'])
+                if key == 'composed_graph_step_us':
+                    runs['composed_plant_cpu_us'].append(s['step_cpu_us'])
                 ignored.append(_count_odd(s))
             if not args.no_executor:
                 runs['pingpong_executor_rtt_us'].append(pingpong(args.samples // 4, True))
@@ -179,6 +183,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
     out['composed_to_graph'] = med['composed_graph_step_us'] / med['graph_step_us']
     out['one_peer_to_pingpong'] = med['graph_one_peer_step_us'] / med['pingpong_rtt_us']
     out['recorded_to_graph'] = med['recorded_graph_step_us'] / med['graph_step_us']
+    out['plant_cpu_to_graph'] = med['graph_plant_cpu_us'] / med['graph_step_us']
     if 'pingpong_executor_rtt_us' in med:
         out['executor_to_waitset'] = med['pingpong_executor_rtt_us'] / med['pingpong_rtt_us']
     out['targets'] = {
