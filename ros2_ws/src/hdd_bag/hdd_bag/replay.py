@@ -57,12 +57,12 @@ import sys
 from pathlib import Path
 
 from hdd_bag import bag as hbag
-from hdd_bag.drive import (  # noqa: F401 - re-exported: the replay's API
+from hdd_bag.drive import drive_nn  # noqa: F401 - re-exported: the replay's API
+from hdd_bag.drive_config import (  # noqa: F401 - re-exported: the replay's API
     DriveResult,
     compare_with_source,
     config_difference,
     drive_config,
-    drive_nn,
     nn_node_command,
     nn_node_parameters,
 )
