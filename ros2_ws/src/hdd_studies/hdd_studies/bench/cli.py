@@ -99,8 +99,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
                                     'graph_step_us': [], 'inprocess_step_us': []}
     ignored = []
     with contextlib.ExitStack() as stack:
-        with exit_on_failure('bench.py', (GraphError, KeyboardInterrupt),
-                             prefix='--hosts netns: '):
+        with exit_on_failure('bench.py', (GraphError,), prefix='--hosts netns: ',
+                             interrupted='interrupted while setting up --hosts netns'):
             net = _netns_hosts(stack, args.discovery) if args.hosts == 'netns' else None
         if net is not None:
             runs.update({'netns_pingpong_rtt_us': [], 'netns_graph_step_us': []})
