@@ -79,8 +79,23 @@ def no_network_namespace_is_left():
     from hdd_bringup import netns
 
     if netns.unavailable() is None:
-        left = [ns for ns in netns.list_namespaces() if netns.PREFIX_RE.match(ns)]
+        # Ours, or of a process that is gone (a script this run started); a live other
+        # creator is a parallel run (another xdist worker) with its own check.
+        left = [ns for ns in netns.list_namespaces()
+                if (m := netns.PREFIX_RE.match(ns)) and not _alive_other(int(m.group(1)))]
         assert left == [], f'network namespaces left behind: {left}'
+
+
+def _alive_other(pid: int) -> bool:
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
 
 
 @pytest.fixture

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import math
 import sys
 
@@ -48,13 +49,16 @@ class _Itimerspec(ctypes.Structure):
     _fields_ = [('interval', _Timespec), ('value', _Timespec)]
 
 
+@functools.cache
 def _libc() -> ctypes.CDLL | None:
     if not sys.platform.startswith('linux'):
         return None
-    # glibc >= 2.34 has the POSIX timers in libc proper, older ones in librt.
-    for name in (None, ctypes.util.find_library('rt')):
+    # glibc >= 2.34 has the POSIX timers in libc proper, older ones in librt (looked up only
+    # then: find_library runs ldconfig).
+    for name in (None, 'rt'):
         try:
-            libc = ctypes.CDLL(name, use_errno=True)
+            libc = ctypes.CDLL(name if name is None else ctypes.util.find_library(name),
+                               use_errno=True)
         except OSError:
             continue
         if hasattr(libc, 'timer_create') and hasattr(libc, '_exit'):
