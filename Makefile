@@ -29,15 +29,22 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py) $(IFAC
 demo: $(STAMP)
 	$(PY) scripts/reproduce.py --out results/sim_study
 
+# The suite runs in TEST_WORKERS pytest-xdist workers, one test file per worker at a time
+# (module fixtures such as the colcon build are made once); most of a graph test's time is
+# spent waiting for processes and discovery, so two workers on two cores roughly halve it.
+# Every ROS test reserves a domain id of its own machine-wide, so workers never share one.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # Every test that starts no process and is not slow (the markers in pyproject.toml); a test of
 # this tier that starts a process fails (tests/conftest.py).
 test-fast: $(STAMP)
 	$(PY) -m ruff check .
-	HDD_SERVO_TEST_TIER=fast $(PY) -m pytest -q -m "not graph and not slow and not root"
+	HDD_SERVO_TEST_TIER=fast $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile \
+		-m "not graph and not slow and not root"
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
