@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -155,7 +156,13 @@ def test_a_composed_run_by_hand_stops_on_a_collision(graph, tmp_path):
     line = [ln for ln in plant.stderr.splitlines() if ln.startswith('plant: ')][-1]
     assert line.startswith('plant: error: collision: two publishers answered run ')
     assert ' on /hdd/u_linear (' in line
-    assert 'node /stray' in line and 'node /controller' in line, line
+    # Both publishers, each with its participant; a node name only once discovery has
+    # reported it (the composed nodes are up so soon that the plant may see the collision
+    # before the stray's name: rmw's _NODE_NAME_UNKNOWN_).
+    named = re.findall(r'node (\S+), participant [0-9a-f]{24}', line)
+    unknown = '_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_'
+    assert len(named) == 2 and set(named) <= {'/stray', '/controller', unknown}, line
+    assert set(named) & {'/stray', '/controller'}, line
     assert res.processes['controller'].returncode != 0
     # The composed nodes come up together: the plant may see both answers in its handshake
     # already, before it opens the trace; if it got into the loop, the trace stops short.
