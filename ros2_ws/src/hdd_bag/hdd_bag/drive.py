@@ -17,15 +17,15 @@ from hdd_bag.drive_config import (
     DriveResult,
     compare_with_source,
     config_difference,
+    drive_source,
     nn_node_command,
 )
-from hdd_bag.play import _init, raw_messages
+from hdd_bag.play import _init
 from hdd_bag.replay_env import ReplayError, _domain
 from hdd_bringup.processes import die_with, stop_groups
 from hdd_common import topics as tp
 from hdd_common import wire
 from hdd_common.describe import (
-    config_to_json,
     new_run_id,
     run_description,
 )
@@ -70,38 +70,16 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
     from rclpy.logging import LoggingSeverity
     from rclpy.node import Node
 
-    from hdd_ros.node import NodeError
     from hdd_ros.qos import create_publisher, create_subscription
-    from hdd_ros.take import participant
-    from hdd_ros.waiter import InputWaiter, LockstepTimeoutError
+    from hdd_ros.waiter import InputWaiter
 
-    src = hbag.read_bag(path, topics=[tp.U_NN.name, tp.NN_STATE.name])
-    sc = src.scenario
-    if sc is None:
-        raise ReplayError(f'bag {str(path)!r} holds no run')
-    if src.open_loop:
-        raise ReplayError(f'bag {str(path)!r} is itself an open-loop replay; drive its '
-                          f'source {src.scenario_dict.get("replay_of")!r} instead')
+    source = drive_source(path)
+    src, meas, description = source.run, source.measurements, source.description
     out = hbag.check_new_bag_path(out)
-    meas = []
-    for _, d in raw_messages(path, [tp.MEASUREMENT.name]).get(tp.MEASUREMENT.name, []):
-        f = wire.MEASUREMENT.decode(d)
-        if not f.frame_id:
-            meas.append((d, f))
-    n = len(meas)
-    if n == 0:
-        raise ReplayError(f'bag {str(path)!r} has no measurements')
-    ts_s = sc.ts_s
+    n, ts_s = len(meas), src.scenario.ts_s
     run_id = new_run_id()
     # The node the drive starts is paired by a fresh token; a running one by the shell's.
     token = pairing.new_token() if start_node else pairing.default_token()
-    scen = {k: v for k, v in (src.scenario_dict or {}).items() if k != 'plant_model'}
-    scen.update(source_plant_model=src.plant_model, replay_of=str(path),
-                source_run_id=src.run_id, drive='nn')
-    if n != sc.n_steps:
-        scen['duration_s'] = n * ts_s
-    description = ('replay', float(ts_s), n, True, False, config_to_json(scen),
-                   config_to_json(src.plant or {}))
     proc = None
     ctx = _init()
     node = master = desc_waiter = writer = None
@@ -128,37 +106,11 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
                 start_new_session=True, preexec_fn=die_with(os.getpid()))
             known = _own_publishers(node, node_name, proc, deadline)
         master = _drive_master(node, run_id, description, known, token)
-        waiter = master.waiter
         pub_clock = create_publisher(node, tp.CLOCK)
         desc_waiter = InputWaiter(node, [(tp.NN_DESCRIPTION,
                                           create_subscription(node, tp.NN_DESCRIPTION))])
-        # handshake (in short rounds, to notice a node that exited)
-        while True:
-            try:
-                master.handshake(min(1.0, max(0.05, deadline - time.monotonic())))
-                break
-            except LockstepTimeoutError:
-                if proc is not None and proc.poll() is not None:
-                    raise _node_failed(proc) from None
-                if time.monotonic() >= deadline:
-                    raise ReplayError(f'no NN node answered run {run_id} within '
-                                      f'{timeout_s:g} s on ROS_DOMAIN_ID {_domain()}'
-                                      ) from None
-            except NodeError as exc:
-                raise ReplayError(str(exc)) from None
-        pin = participant(waiter.pins[0])
-        if participant(waiter.pins[1]) != pin:
-            raise ReplayError(f'u_nn and nn_state of run {run_id} come from two participants '
-                              f'({pin.hex()}, {participant(waiter.pins[1]).hex()})')
-        nn_desc = _nn_description(desc_waiter, run_id, pin, deadline)
-        if nn_desc is None:
-            raise ReplayError(f'no NN description of run {run_id} from participant '
-                              f'{pin.hex()} within {timeout_s:g} s')
-        announced = json.loads(nn_desc[0].config_json)
-        diff = config_difference(announced, config)
-        if diff is not None:
-            raise ReplayError(f'the NN node of run {run_id} (participant {pin.hex()}) '
-                              f'announces {diff[0]} {diff[1]!r}, requested {diff[2]!r}')
+        pin, nn_desc = _handshake(master, desc_waiter, proc, run_id, config, deadline,
+                                  timeout_s)
         # the run starts: from here on a failure leaves a bag that says so
         plant_buf = wire.PLANT_DESCRIPTION.encode(0, 0, run_id, *description, frame_id=token)
         plant_f = wire.PLANT_DESCRIPTION.decode(plant_buf)
@@ -175,30 +127,7 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
             writer.add_topic(t)
         writer.write_raw(tp.PLANT_DESCRIPTION.name, plant_buf, plant_f)
         writer.write_raw(tp.NN_DESCRIPTION.name, nn_desc[1], nn_desc[0])
-        # lockstep, open loop: measurement(k) as recorded, wait for u_nn(k) and nn_state(k)
-        for k, (data, f) in enumerate(meas):
-            stamp = step_to_sec_nanosec(k, ts_s)
-            if (f.sec, f.nanosec) != stamp:
-                raise ReplayError(f'measurement {k} of {str(path)!r} is stamped '
-                                  f'{f.sec}.{f.nanosec:09d}, not t_{k}')
-            clock = wire.CLOCK.encode(*stamp)
-            master.pub_meas.publish(data)
-            pub_clock.publish(clock)
-            master.check_mid_run(k)
-            writer.write_raw(tp.MEASUREMENT.name, data, f)
-            writer.write_raw(tp.CLOCK.name, clock)
-            try:
-                got = waiter.wait_stamped({0: stamp, 1: stamp}, timeout_s, k)
-            except LockstepTimeoutError as exc:
-                raise ReplayError(str(exc)) from None
-            u, st = got[0], got[1]
-            writer.write_raw(tp.U_NN.name, wire.CONTROL.encode(*stamp, u.u_v), u)
-            writer.write_raw(tp.NN_STATE.name,
-                             wire.NN_STATE.encode(*stamp, st.f_hat_v, list(st.weights_v)), st)
-            got_u.append(u.u_v)
-            got_f.append(st.f_hat_v)
-            if progress is not None and (k + 1) % 1000 == 0:
-                progress(f'{k + 1}/{n} samples')
+        _drive_loop(master, pub_clock, writer, source, timeout_s, progress, got_u, got_f)
         last = step_to_sec_nanosec(n - 1, ts_s)
         master.announce_end(n, last, timeout_s)
         writer.write_raw(tp.RUN_END.name, wire.RUN_END.encode(*last, run_id, n))
@@ -231,6 +160,75 @@ def drive_nn(path: str | Path, out: str | Path, config: dict, *,
         ctx.try_shutdown()
         rc = _stop_node(proc, timeout_s if status == 'complete' else 1.0)
     return DriveResult(Path(out), writer.complete_samples, status, du, dfh, rc, run_id, counts)
+
+
+def _handshake(master, desc_waiter, proc: subprocess.Popen | None, run_id: str, config: dict,
+               deadline: float, timeout_s: float) -> tuple[bytes, tuple]:
+    """The start handshake, in short rounds to notice a node that exited, then the node's
+    description checked against ``config``; its participant and ``(frame, bytes)``."""
+    from hdd_ros.node import NodeError
+    from hdd_ros.take import participant
+    from hdd_ros.waiter import LockstepTimeoutError
+
+    while True:
+        try:
+            master.handshake(min(1.0, max(0.05, deadline - time.monotonic())))
+            break
+        except LockstepTimeoutError:
+            if proc is not None and proc.poll() is not None:
+                raise _node_failed(proc) from None
+            if time.monotonic() >= deadline:
+                raise ReplayError(f'no NN node answered run {run_id} within '
+                                  f'{timeout_s:g} s on ROS_DOMAIN_ID {_domain()}'
+                                  ) from None
+        except NodeError as exc:
+            raise ReplayError(str(exc)) from None
+    waiter = master.waiter
+    pin = participant(waiter.pins[0])
+    if participant(waiter.pins[1]) != pin:
+        raise ReplayError(f'u_nn and nn_state of run {run_id} come from two participants '
+                          f'({pin.hex()}, {participant(waiter.pins[1]).hex()})')
+    nn_desc = _nn_description(desc_waiter, run_id, pin, deadline)
+    if nn_desc is None:
+        raise ReplayError(f'no NN description of run {run_id} from participant '
+                          f'{pin.hex()} within {timeout_s:g} s')
+    announced = json.loads(nn_desc[0].config_json)
+    diff = config_difference(announced, config)
+    if diff is not None:
+        raise ReplayError(f'the NN node of run {run_id} (participant {pin.hex()}) '
+                          f'announces {diff[0]} {diff[1]!r}, requested {diff[2]!r}')
+    return pin, nn_desc
+
+
+def _drive_loop(master, pub_clock, writer, source, timeout_s: float,
+                progress: Callable[[str], None] | None, got_u: list, got_f: list) -> None:
+    """Lockstep, open loop: measurement(k) as recorded, then wait for u_nn(k) and
+    nn_state(k) of the pinned node; everything into ``writer``, the outputs also into
+    ``got_u``/``got_f``."""
+    from hdd_ros.waiter import LockstepTimeoutError
+
+    waiter = master.waiter
+    ts_s, n = source.run.scenario.ts_s, len(source.measurements)
+    for k, (data, f) in enumerate(source.measurements):
+        stamp = step_to_sec_nanosec(k, ts_s)
+        clock = wire.CLOCK.encode(*stamp)
+        master.pub_meas.publish(data)
+        pub_clock.publish(clock)
+        master.check_mid_run(k)
+        writer.write_raw(tp.MEASUREMENT.name, data, f)
+        writer.write_raw(tp.CLOCK.name, clock)
+        try:
+            got = waiter.wait_stamped({0: stamp, 1: stamp}, timeout_s, k)
+        except LockstepTimeoutError as exc:
+            raise ReplayError(str(exc)) from None
+        u, st = got[0], got[1]
+        writer.write_raw(tp.U_NN.name, wire.CONTROL.encode(*stamp, u.u_v), u)
+        writer.write_raw(tp.NN_STATE.name,
+                         wire.NN_STATE.encode(*stamp, st.f_hat_v, list(st.weights_v)), st)
+        got_u.append(u.u_v)
+        got_f.append(st.f_hat_v)
+        if progress is not None and (k + 1) % 1000 == 0:
+            progress(f'{k + 1}/{n} samples')
 
 
 def _drive_master(node, run_id: str, description: tuple, known: dict[int, bytes],

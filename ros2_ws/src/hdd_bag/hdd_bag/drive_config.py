@@ -1,6 +1,7 @@
 """What a drive of a live add-on node is given and compared by (:mod:`hdd_bag.drive`): the
-node's ``-p`` overrides and argv, the configuration to drive with, the first field in which two
-configurations differ, and the comparison of the new outputs with the bag's. No rclpy here."""
+source bag's measurements, the node's ``-p`` overrides and argv, the configuration to drive
+with, the first field in which two configurations differ, and the comparison of the new
+outputs with the bag's. No rclpy here."""
 
 from __future__ import annotations
 
@@ -13,13 +14,66 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bag import bag as hbag
-from hdd_common import registry
+from hdd_bag.play import raw_messages
+from hdd_bag.replay_env import ReplayError
+from hdd_common import registry, wire
 from hdd_common import topics as tp
-from hdd_common.describe import to_jsonable
+from hdd_common.describe import config_to_json, to_jsonable
 from hdd_common.params_yaml import ros_overrides
+from hdd_common.stamps import step_to_sec_nanosec
 
-__all__ = ['DriveResult', 'compare_with_source', 'config_difference', 'drive_config',
-           'nn_node_command', 'nn_node_parameters']
+__all__ = ['DriveResult', 'DriveSource', 'compare_with_source', 'config_difference',
+           'drive_config', 'drive_source', 'nn_node_command', 'nn_node_parameters']
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveSource:
+    """A run's bag, checked for a drive (:func:`drive_source`)."""
+
+    run: hbag.RecordedRun
+    measurements: list
+    """``(bytes, frame)`` of every sample's measurement, the k-th stamped t_k."""
+    description: tuple
+    """The replay's plant description fields after the run id (``wire.PLANT_DESCRIPTION``)."""
+
+
+def drive_source(path: str | Path) -> DriveSource:
+    """Read a bag to drive an add-on with: its run, its measurements (hellos left out) and the
+    description the replay announces (the source's scenario with ``replay_of``).
+
+    Raises
+    ------
+    ReplayError
+        One line: no run, an open-loop replay, no measurement, or one off its sample time.
+    """
+    src = hbag.read_bag(path, topics=[tp.U_NN.name, tp.NN_STATE.name])
+    sc = src.scenario
+    if sc is None:
+        raise ReplayError(f'bag {str(path)!r} holds no run')
+    if src.open_loop:
+        raise ReplayError(f'bag {str(path)!r} is itself an open-loop replay; drive its '
+                          f'source {src.scenario_dict.get("replay_of")!r} instead')
+    meas = []
+    for _, d in raw_messages(path, [tp.MEASUREMENT.name]).get(tp.MEASUREMENT.name, []):
+        f = wire.MEASUREMENT.decode(d)
+        if f.frame_id:  # a hello
+            continue
+        k = len(meas)
+        if (f.sec, f.nanosec) != step_to_sec_nanosec(k, sc.ts_s):
+            raise ReplayError(f'measurement {k} of {str(path)!r} is stamped '
+                              f'{f.sec}.{f.nanosec:09d}, not t_{k}')
+        meas.append((d, f))
+    n = len(meas)
+    if n == 0:
+        raise ReplayError(f'bag {str(path)!r} has no measurements')
+    scen = {k: v for k, v in (src.scenario_dict or {}).items() if k != 'plant_model'}
+    scen.update(source_plant_model=src.plant_model, replay_of=str(path),
+                source_run_id=src.run_id, drive='nn')
+    if n != sc.n_steps:
+        scen['duration_s'] = n * sc.ts_s
+    description = ('replay', float(sc.ts_s), n, True, False, config_to_json(scen),
+                   config_to_json(src.plant or {}))
+    return DriveSource(src, meas, description)
 
 
 def nn_node_parameters(config: dict, ts_s: float, run_id: str | None = None,
