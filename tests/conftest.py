@@ -85,8 +85,23 @@ def no_network_namespace_is_left():
     from hdd_bringup import netns
 
     if netns.unavailable() is None:
-        left = [ns for ns in netns.list_namespaces() if netns.PREFIX_RE.match(ns)]
+        # Ours, or of a process that is gone (a script this run started); a live other
+        # creator is a parallel run (another xdist worker) with its own check.
+        left = [ns for ns in netns.list_namespaces()
+                if (m := netns.PREFIX_RE.match(ns)) and not _alive_other(int(m.group(1)))]
         assert left == [], f'network namespaces left behind: {left}'
+
+
+def _alive_other(pid: int) -> bool:
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
 
 
 @pytest.fixture
@@ -126,3 +141,19 @@ def clean_env(ros_domain):
     env = dict(os.environ)
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
+
+
+@pytest.fixture
+def composed_graph(ros_domain, tmp_path):
+    """Runs one scenario with plant, controller and NN as nodes of one process
+    (``run_scenario(scenario, compose=True, **kw)``, :mod:`hdd_bringup.compose`) on the test's
+    domain, its logs under ``tmp_path / 'composed'``; returns the
+    :class:`~hdd_bringup.scenario_run.GraphRun`. Every process is stopped at the end of the
+    run, whatever happened."""
+    from hdd_bringup.scenario_run import run_scenario
+
+    def run(scenario, **kw):
+        kw.setdefault('domain_id', ros_domain)
+        kw.setdefault('log_dir', tmp_path / 'composed')
+        return run_scenario(scenario, compose=True, **kw)
+    return run
