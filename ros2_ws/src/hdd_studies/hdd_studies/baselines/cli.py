@@ -56,7 +56,6 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace,
     """Check the flags (one-line usage errors through ``p``), run the comparison, write its
     report (naming the command line ``argv``, default ``sys.argv[1:]``), figures and JSON;
     exit code 0."""
-    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json, suffixes=('.json',))  # (inside --out: below)
@@ -79,6 +78,7 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace,
     except OSError as exc:
         p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
     check_output_path(p, '--json', args.json, suffixes=('.json',))
+    engine_from_args(p, args)
     res = run_baseline_study(cfg, Progress(not args.quiet))
     figures = write_figures(res, args.out)
     how = 'scripts/baselines.py ' + ' '.join(shlex.quote(a) for a in (

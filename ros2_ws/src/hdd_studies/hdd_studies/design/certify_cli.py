@@ -102,7 +102,6 @@ def build_parser(doc: str) -> OneLineParser:
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Check the flags (one-line usage errors through ``p``), certify, print the verdict and
     write its JSON; exit code 0."""
-    engine_from_args(p, args)
     check_output_path(p, '--json', args.json)
     if args.trace is not None and not args.trace.is_file():
         p.error(f'--trace {str(args.trace)!r}: no such file')
@@ -132,7 +131,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
                     'replay?); the fit needs f_true')
         y, d, f = tr.y, tr.d, tr.f_true
         _check_run(p, f'--bag {str(args.bag)!r}', y, d, f)
-    else:
+    else:  # the one case that runs a loop
+        engine_from_args(p, args)
         y, d, f = reference_run(args.loop, cfg)
     fit = fit_ideal_weights(cfg, y, d, f)
     out = certify(loop, cfg, sigma=args.sigma, fit=fit, lmi=not args.no_lmi)

@@ -51,10 +51,10 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         Exit code: 0; a failed graph run ends the program with one line and 1, Ctrl-C/SIGTERM
         with 130 (:func:`hdd_common.cli.exit_on_failure`).
     """
-    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.bags is not None and args.bags.exists():
         p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')
+    engine_from_args(p, args)
     t0 = time.perf_counter()
     print('Section 5 study: nominal, uncompensated and NN-compensated steps of 0.1, 0.5, 1 um'
           + (' (in-process)' if args.inprocess else ' through the ROS 2 graph, recorded'),

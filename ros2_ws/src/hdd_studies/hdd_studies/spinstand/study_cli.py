@@ -124,7 +124,6 @@ def build_parser(doc: str) -> OneLineParser:
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Check the flags (one-line usage errors through ``p``), run the study, write its report,
     figures and JSON, and print the report's path; exit code 0."""
-    engine_from_args(p, args)
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json)  # (inside --out: once --out exists)
@@ -154,6 +153,7 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     except OSError as exc:
         p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
     check_output_path(p, '--json', args.json)
+    engine_from_args(p, args)
     t0 = time.perf_counter()
     res = run_study(cfg, Progress(not args.quiet))
     figures = [] if args.no_figures else write_figures(res['curves'], res['summary'], args.out)
