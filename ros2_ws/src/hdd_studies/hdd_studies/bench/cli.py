@@ -66,7 +66,8 @@ def build_parser(doc: str) -> OneLineParser:
     p.add_argument('--discovery', choices=('subnet', 'static'), default='subnet',
                    help='discovery across the namespaces (default subnet: multicast)')
     p.add_argument('--design-only', action='store_true',
-                   help='only the design-tool figures (map_section5_s, batched Peng)')
+                   help='only the design-tool and batched-engine figures (map_section5_s, '
+                        'batched Peng, the batched closed loop, compile_s) on both engines')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     return p
