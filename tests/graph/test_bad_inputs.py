@@ -76,6 +76,8 @@ CASES = [
     (_script('run_graph.py') + ['--run-token', 'a b'], 2, "got 'a b'"),
     (_script('simulate.py') + ['--controller', 'lqr'], 2,
      "argument --controller: invalid choice: 'lqr'"),
+    (_script('simulate.py') + ['--engine', 'fast'], 2,
+     "argument --engine: invalid choice: 'fast'"),
     (_script('run_graph.py') + ['--timeout', '0'], 2, '--timeout must be positive'),
     (_script('run_graph.py') + ['--domain-id', '400'], 2, '--domain-id must lie in [0, 232]'),
     (_script('run_graph.py') + ['--bag', '@BAG@'], 2, 'exists already; refusing to overwrite'),
