@@ -34,33 +34,52 @@ import numpy as np
 from hdd_common.batching import shared_or_array
 from hdd_plant.flex import FlexDiscretisation
 from hdd_plant.model import PlantParams, VcmPlant
-from hdd_plant.peng import GAIN_UM_S2_PER_V, PivotLaw, peng_law
+from hdd_plant.peng import PivotLaw, peng_law
 from hdd_plant.spinstand import SPINSTAND_SECTIONS, SpinDisk, SpinStandParams, flex_matrix
 
-# The coefficients of the one statement of Peng's law (hdd_plant.peng.PivotLaw); the switches
-# of bias and friction are this class's own (``params.disturbance``).
-_LAW = peng_law('full')
-_K = GAIN_UM_S2_PER_V
-_KB, _CB = _LAW.kb_um_s2, _LAW.cb_per_um
-_CYU, _SYU = _LAW.cyu_um_s2_per_um_v, _LAW.syu_um_s2_per_um_v
-_CVV, _FC, _CD, _S0 = _LAW.cvv_per_um, _LAW.fc_um_s2, _LAW.cd_per_s, _LAW.s0_um_s2
-
-__all__ = ['BatchVcmPlant']
+# Drive-to-drive coefficients (gain, law, flexible modes) come from each run's PlantParams; the
+# switches of bias and friction are this class's own (``params.disturbance``).
+__all__ = ['BatchVcmPlant', 'rowwise_product']
 
 
 def _sign(x: np.ndarray) -> np.ndarray:
     return np.where(x > 0.0, 1.0, -1.0)
 
 
-class BatchVcmPlant:
-    """``n_runs`` independent :class:`~hdd_plant.model.VcmPlant` of one ``PlantParams``.
+def rowwise_product(z: np.ndarray, mats_t: np.ndarray) -> np.ndarray:
+    """Row i of the result is ``z[i] @ mats_t[i]``, summed over the columns in their order.
+
+    Element-wise arithmetic only (no BLAS), so every row's bits depend on that row alone, not
+    on how many rows there are (a BLAS product's may).
 
     Parameters
     ----------
-    params : PlantParams
-        Sample period, sub-steps and disturbance switch, shared by all runs.
+    z : ndarray, shape (n_runs, n_cols)
+    mats_t : ndarray, shape (n_runs, n_cols, n_out)
+
+    Returns
+    -------
+    ndarray, shape (n_runs, n_out)
+    """
+    out = z[:, 0, None] * mats_t[:, 0, :]
+    for j in range(1, z.shape[1]):
+        out += z[:, j, None] * mats_t[:, j, :]
+    return out
+
+
+class BatchVcmPlant:
+    """``n_runs`` independent :class:`~hdd_plant.model.VcmPlant`, of one ``PlantParams`` or of
+    one per run.
+
+    Parameters
+    ----------
+    params : PlantParams or sequence of PlantParams
+        One shared by all runs (then ``n_runs``), or one per run (a population of drives).
+        Runs must share the sample period, sub-steps and disturbance switch; gain, bias and
+        friction levels and the flexible modes may differ.
     n_runs : int
-        Number of runs (>= 1).
+        Number of runs (>= 1) with one shared ``params``; with a sequence, omitted or its
+        length.
 
     Attributes
     ----------
@@ -74,25 +93,65 @@ class BatchVcmPlant:
         Mean f_V of the last interval, V (:attr:`VcmPlant.f_true_v`).
     handed_over : int
         Sub-steps resolved by the scalar event code since reset (all runs).
+
+    Notes
+    -----
+    With one shared ``params`` G_r of every run is one matrix product (BLAS: the last bits of
+    a row may depend on how many rows the batch has). With one ``params`` per run, each run's
+    G_r is advanced row by row in a fixed order, so a run's result does not depend on the
+    other runs of its batch, nor on how many there are: a population split into chunks of any
+    size gives the same bits.
     """
 
-    def __init__(self, params: PlantParams | None = None, n_runs: int = 1) -> None:
-        self.params = params if params is not None else PlantParams()
+    def __init__(self, params: PlantParams | Sequence[PlantParams] | None = None,
+                 n_runs: int | None = None) -> None:
+        per_run = params is not None and not isinstance(params, PlantParams)
+        if per_run:
+            runs = list(params)
+            if not runs or (n_runs is not None and n_runs != len(runs)):
+                raise ValueError(f'need one PlantParams per run, got {len(runs)} for '
+                                 f'n_runs {n_runs!r}')
+            n_runs = len(runs)
+        else:
+            n_runs = 1 if n_runs is None else n_runs
         if isinstance(n_runs, bool) or int(n_runs) != n_runs or n_runs < 1:
             raise ValueError(f'n_runs must be an integer >= 1, got {n_runs!r}')
         self.n_runs = int(n_runs)
-        dist = self.params.disturbance
+        if not per_run:
+            runs = [params if params is not None else PlantParams()] * self.n_runs
+        p0 = runs[0]
+        for p in runs[1:]:
+            for name in ('ts_s', 'substeps', 'disturbance'):
+                if getattr(p, name) != getattr(p0, name):
+                    raise ValueError(f'all runs must share {name}; got {getattr(p, name)!r} '
+                                     f'and {getattr(p0, name)!r}')
+        self.params = p0
+        self.run_params = runs
+        dist = p0.disturbance
         self._bias = dist in ('bias', 'full')
         self._friction = dist in ('friction', 'full')
-        self._n = int(self.params.substeps)
-        self.ts_s = float(self.params.ts_s)
+        self._n = int(p0.substeps)
+        self.ts_s = float(p0.ts_s)
         self._h = self.ts_s / self._n
-        flex = FlexDiscretisation(self.ts_s, self._n)
-        self._nx = flex.n_states
-        self._mat_t = np.ascontiguousarray(flex.matrix.T)
-        # Scratch scalar plant whose event methods resolve the rare sub-steps.
-        self._scalar = VcmPlant(self.params)
+        self._kg = shared_or_array([p.gain_um_s2_per_v for p in runs])
+        laws: dict[PlantParams, object] = {}
+        self._law = _LawVec([laws.setdefault(p, p.law()) for p in runs])
+        # Scratch scalar plants (one per distinct drive) whose event methods resolve the rare
+        # sub-steps; run i's is self._scalars[self._drive[i]].
+        drives: dict[PlantParams, int] = {}
+        self._drive = [drives.setdefault(p, len(drives)) for p in runs]
+        self._scalars = [VcmPlant(p) for p in drives]
+        flex = [FlexDiscretisation(self.ts_s, self._n, p.sections()) for p in drives]
+        self._nx = flex[0].n_states
+        self._mat_t = np.ascontiguousarray(flex[0].matrix.T)
+        # Per run: (n_runs, columns, outputs), the matrix of each run's drive.
+        self._mats_t = np.ascontiguousarray(
+            np.stack([flex[j].matrix.T for j in self._drive])) if per_run else None
         self.reset()
+
+    @property
+    def _scalar(self) -> VcmPlant:
+        return self._scalars[0]
 
     def reset(self) -> None:
         """Every run at rest at the origin (stuck with friction), sample index 0."""
@@ -101,7 +160,7 @@ class BatchVcmPlant:
         self.v_pivot = np.zeros(n)
         self.s = np.ones(n)
         self.stuck = np.full(n, self._friction)
-        self.t_s = np.full(n, _S0)
+        self.t_s = np.zeros(n) + self._law.s0_um_s2
         self._z = np.zeros((n, self._mat_t.shape[0]))
         self.head = np.zeros(n)
         self.f_true = np.zeros(n)
@@ -127,20 +186,24 @@ class BatchVcmPlant:
         h6 = h / 6.0
         if not (self._bias or self._friction):
             return y + h * (v + 0.5 * h * ku), v + h * ku
+        law = self._law
         if not self._friction:
+            kb, cb = law.kb_um_s2, law.cb_per_um
+
             def acc(yy, vv):
-                return ku + _KB * np.arctan(_CB * yy)
+                return ku + kb * np.arctan(cb * yy)
         else:
             qs = q * s
             qcyu = qs * cyu
-            qcvv = qs * _CVV
-            fcs = _FC * s
-            kbias = _KB if self._bias else 0.0
-            cbias = _CB if self._bias else 0.0
+            qcvv = qs * law.cvv_per_um
+            fcs = law.fc_um_s2 * s
+            kbias = law.kb_um_s2 if self._bias else 0.0
+            cbias = law.cb_per_um if self._bias else 0.0
+            cd = law.cd_per_s
 
             def acc(yy, vv):
                 return (ku + kbias * np.arctan(cbias * yy) - qcyu * yy - qcvv * vv * vv - fcs
-                        - _CD * vv)
+                        - cd * vv)
         a1 = acc(y, v)
         y2 = y + hh * v
         v2 = v + hh * a1
@@ -157,7 +220,7 @@ class BatchVcmPlant:
     def _load_scalar(self, i: int, s_sample: np.ndarray) -> VcmPlant:
         # The scalar plant's _s is the direction at the start of the sample's motion: its
         # _zero_velocity returns it for a run that sticks.
-        sc = self._scalar
+        sc = self._scalars[self._drive[i]]
         sc._s = float(s_sample[i])
         sc._t_s = float(self.t_s[i])
         sc._zeros = 0
@@ -182,8 +245,8 @@ class BatchVcmPlant:
         y = self.y_pivot.copy()
         v = self.v_pivot.copy()
         v_start = self.v_pivot
-        ku = _K * u
-        cyu = _CYU * u
+        ku = self._kg * u
+        cyu = self._law.cyu_um_s2_per_um_v * u
         z[:, nx] = y
         z[:, nx + n + 1] = v
         if not self._friction:
@@ -193,11 +256,11 @@ class BatchVcmPlant:
                 z[:, nx + n + 1 + i] = v
         else:
             y, v = self._friction_interval(u, ku, cyu, y, v)
-        out = z @ self._mat_t
+        out = z @ self._mat_t if self._mats_t is None else rowwise_product(z, self._mats_t)
         z[:, :nx] = out[:, :nx]
         self.head = out[:, nx].copy()
         if self._bias or self._friction:
-            self.f_true = (v - v_start) / (_K * self.ts_s) - u
+            self.f_true = (v - v_start) / (self._kg * self.ts_s) - u
         self.y_pivot = y
         self.v_pivot = v
         self.k += 1
@@ -207,15 +270,18 @@ class BatchVcmPlant:
         z = self._z
         s, stuck, t_s = self.s.copy(), self.stuck.copy(), self.t_s.copy()
         was_stuck = stuck.copy()
+        law = self._law
+        cvv = law.cvv_per_um
         if was_stuck.any():
             # VcmPlant._break_away, vectorised over the stuck runs.
-            te = ku + _KB * np.arctan(_CB * y) if self._bias else ku
+            te = ku + law.kb_um_s2 * np.arctan(law.cb_per_um * y) if self._bias else ku
             ate = np.abs(te)
             brk = stuck & (ate > t_s)
-            unstick = brk & (ate - (np.abs(cyu * y) + _FC) > 0.0)
+            unstick = brk & (ate - (np.abs(cyu * y) + law.fc_um_s2) > 0.0)
             restick = brk & ~unstick
             s = np.where(unstick, _sign(te), s)
-            t_s = np.where(restick, _SYU * np.abs(u * y) + _S0, t_s)
+            t_s = np.where(restick, law.syu_um_s2_per_um_v * np.abs(u * y) + law.s0_um_s2,
+                           t_s)
             stuck &= ~unstick
         # A velocity zero exactly on t_k (not stuck): the scalar stick decision.
         for i in np.nonzero(~was_stuck & (v == 0.0))[0].tolist():
@@ -225,14 +291,14 @@ class BatchVcmPlant:
         mov = ~stuck
         s_sample = s.copy()
         # Sign q of the |.| argument, re-taken at t_k (u has changed).
-        q = np.where(cyu * y + _CVV * v * v >= 0.0, 1.0, -1.0)
+        q = np.where(cyu * y + cvv * v * v >= 0.0, 1.0, -1.0)
         for i in np.nonzero(mov & (v == 0.0))[0].tolist():
-            q[i] = self._scalar._kink_sign_at_rest(float(y[i]), float(ku[i]), float(cyu[i]),
-                                                   float(s[i]))
+            q[i] = self._scalars[self._drive[i]]._kink_sign_at_rest(
+                float(y[i]), float(ku[i]), float(cyu[i]), float(s[i]))
         for j in range(1, n + 1):
             if mov.any():
                 y1, v1 = self._rk4(y, v, h, ku, cyu, s, q)
-                ok = (v1 * s > 0.0) & ((cyu * y1 + _CVV * v1 * v1) * q > 0.0)
+                ok = (v1 * s > 0.0) & ((cyu * y1 + cvv * v1 * v1) * q > 0.0)
                 y = np.where(mov & ok, y1, y)
                 v = np.where(mov & ok, v1, v)
                 for i in np.nonzero(mov & ~ok)[0].tolist():

@@ -58,6 +58,39 @@ GR_SECTIONS: tuple[Section, ...] = (
 )
 
 
+def scaled_sections(sections: tuple[Section, ...], frequency_scales=(),
+                    damping_scales=()) -> tuple[Section, ...]:
+    """``sections`` of a drive whose modes sit elsewhere: section i at ``frequency_scales[i]``
+    times its frequency, its pole damping ratio ``damping_scales[i]`` times its own.
+
+    A frequency scale f maps s to s / f (poles and zeros move together, the DC gain stays):
+    b1 -> f b1, b0 -> f^2 b0, a1 -> f a1, a0 -> f^2 a0. A damping scale g multiplies a1 (the
+    pole pair's 2 zeta omega) and leaves the zeros. Empty scales: the sections as given (the
+    very objects, so a nominal drive is bit for bit the printed one).
+
+    Parameters
+    ----------
+    sections : tuple of Section
+    frequency_scales, damping_scales : sequence of float
+        Empty, or one positive factor per section.
+
+    Returns
+    -------
+    tuple of Section
+    """
+    fs, gs = tuple(frequency_scales), tuple(damping_scales)
+    for name, v in (('frequency_scales', fs), ('damping_scales', gs)):
+        if v and (len(v) != len(sections) or not all(math.isfinite(x) and x > 0.0 for x in v)):
+            raise ValueError(f'{name} must be empty or {len(sections)} positive factors, '
+                             f'got {v!r}')
+    if not fs and not gs:
+        return tuple(sections)
+    fs = fs or (1.0,) * len(sections)
+    gs = gs or (1.0,) * len(sections)
+    return tuple(Section(sec.b2, sec.b1 * f, sec.b0 * f * f, sec.a1 * f * g, sec.a0 * f * f)
+                 for sec, f, g in zip(sections, fs, gs, strict=True))
+
+
 def section_state_space(sec: Section) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Scaled state-space realisation of one section.
 

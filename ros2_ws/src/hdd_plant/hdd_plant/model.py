@@ -24,7 +24,7 @@ import numpy as np
 
 from hdd_common.scenario import DISTURBANCES
 from hdd_common.stamps import check_ts_s
-from hdd_plant.flex import FlexDiscretisation
+from hdd_plant.flex import GR_SECTIONS, FlexDiscretisation, Section, scaled_sections
 from hdd_plant.peng import (
     BIAS_AMPLITUDE_V,
     BIAS_SLOPE_PER_UM,
@@ -40,6 +40,7 @@ from hdd_plant.peng import (
     bias_force_v,
     disturbance_force_v,
     peng_law,
+    scaled_law,
     sliding_friction_v,
     static_threshold_um_s2,
 )
@@ -56,7 +57,6 @@ __all__ = [
 #: height when doubled (measured: <= 0.0052 % for 0.1-1 um steps, docs/plant.md).
 DEFAULT_SUBSTEPS = 1
 
-_K = GAIN_UM_S2_PER_V
 # Events in one sub-step beyond this mean a degenerate state; the cap only prevents a hang.
 _MAX_EVENTS_PER_SUBSTEP = 8
 _dot = np.dot
@@ -143,11 +143,29 @@ class PlantParams:
     disturbance : str
         'none' (f_V = 0), 'bias' (atan term only), 'friction' (T_f only; T_e then excludes the
         atan term) or 'full'; see :data:`hdd_common.scenario.DISTURBANCES`.
+    gain_um_s2_per_v : float
+        Pivot gain K of (9), um/s^2 per V (a drive within tolerance of Peng's 2.35e8; the
+        input-coupled friction terms follow it as Peng's 'torque' scaling,
+        :func:`hdd_plant.peng.peng_law`).
+    bias_scale, friction_scale : float
+        Bias and friction of this drive as multiples of Peng's (>= 0;
+        :func:`hdd_plant.peng.scaled_law`).
+    mode_frequency_scales, mode_damping_scales : tuple of float
+        Empty (the printed G_r of (12)) or one positive factor per section of (12): the
+        frequency and pole damping of each flexible mode as multiples of the printed ones
+        (:func:`hdd_plant.flex.scaled_sections`).
+
+    The defaults are the paper's drive, bit for bit.
     """
 
     ts_s: float = 1e-4
     substeps: int = DEFAULT_SUBSTEPS
     disturbance: str = 'full'
+    gain_um_s2_per_v: float = GAIN_UM_S2_PER_V
+    bias_scale: float = 1.0
+    friction_scale: float = 1.0
+    mode_frequency_scales: tuple[float, ...] = ()
+    mode_damping_scales: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         check_ts_s(self.ts_s)
@@ -158,6 +176,30 @@ class PlantParams:
             raise ValueError(
                 f'disturbance must be one of {", ".join(DISTURBANCES)}, '
                 f'got {self.disturbance!r}')
+        for name in ('gain_um_s2_per_v', 'bias_scale', 'friction_scale'):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(v) or v < 0.0 or (v == 0.0 and name[0] == 'g'):
+                raise ValueError(f'{name} must be a finite number '
+                                 f'{"> 0" if name[0] == "g" else ">= 0"}, got {v!r}')
+            object.__setattr__(self, name, float(v))
+        for name in ('mode_frequency_scales', 'mode_damping_scales'):
+            try:
+                v = tuple(float(x) for x in getattr(self, name))
+            except (TypeError, ValueError):
+                raise ValueError(f'{name} must be a sequence of numbers, '
+                                 f'got {getattr(self, name)!r}') from None
+            object.__setattr__(self, name, v)
+        self.sections()  # validates the mode scales
+
+    def sections(self) -> tuple[Section, ...]:
+        """G_r of this drive: the sections of (12) with its mode scales."""
+        return scaled_sections(GR_SECTIONS, self.mode_frequency_scales, self.mode_damping_scales)
+
+    def law(self) -> PivotLaw:
+        """Peng's law of this drive: its disturbance switch, gain, bias and friction levels."""
+        return scaled_law(peng_law(self.disturbance, self.gain_um_s2_per_v),
+                          self.bias_scale, self.friction_scale)
 
 
 class VcmPlant:
@@ -178,20 +220,20 @@ class VcmPlant:
     __slots__ = (
         'params', '_law', '_rk4', '_bias', '_friction', '_n', '_h', '_ts', '_flex', '_nx', '_mat',
         '_z', '_z_next', '_out', '_out_next', '_ys', '_vs', '_y', '_v', '_s', '_stuck', '_t_s',
-        '_y_meas', '_f_true', '_k', '_zeros',
+        '_y_meas', '_f_true', '_k', '_zeros', '_gain',
     )
 
     def __init__(self, params: PlantParams | None = None) -> None:
         self.params = params if params is not None else PlantParams()
-        dist = self.params.disturbance
-        self._law = peng_law(dist)
+        self._law = self.params.law()
+        self._gain = self.params.gain_um_s2_per_v
         self._bias = self._law.bias
         self._friction = self._law.friction
         self._rk4 = _make_rk4(self._law)
         self._n = int(self.params.substeps)
         self._ts = float(self.params.ts_s)
         self._h = self._ts / self._n
-        self._flex = FlexDiscretisation(self._ts, self._n)
+        self._flex = FlexDiscretisation(self._ts, self._n, self.params.sections())
         self._nx = self._flex.n_states
         self._mat = self._flex.matrix
         self._z = np.zeros(self._mat.shape[1])
@@ -282,7 +324,7 @@ class VcmPlant:
         y = self._y
         v = v_start = self._v
         ys, vs, n, h, rk4 = self._ys, self._vs, self._n, self._h, self._rk4
-        ku = _K * u
+        ku = self._gain * u
         law = self._law
         cyu = law.cyu_um_s2_per_um_v * u
         cvv = law.cvv_per_um
@@ -330,7 +372,8 @@ class VcmPlant:
         self._y_meas = z_out.item(self._nx)
         self._z, self._z_next, self._out_next = z_out, z_in, self._out
         self._out = out
-        self._f_true = (v - v_start) / (_K * self._ts) - u if (self._bias or self._friction) \
+        self._f_true = (v - v_start) / (self._gain * self._ts) - u \
+            if (self._bias or self._friction) \
             else 0.0
         self._y = y
         self._v = v

@@ -15,6 +15,7 @@ No ROS imports.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -26,7 +27,7 @@ __all__ = [
     'BIAS_AMPLITUDE_V', 'BIAS_SLOPE_PER_UM', 'FRICTION_COULOMB_UM_S2', 'FRICTION_VISCOUS_PER_S',
     'FRICTION_VV_PER_UM', 'FRICTION_YU_UM_S2_PER_UM_V', 'GAIN_UM_S2_PER_V', 'PIVOT_SCALINGS',
     'STATIC_UM_S2', 'STATIC_YU_UM_S2_PER_UM_V', 'PivotLaw', 'bias_force_v', 'disturbance_force_v',
-    'peng_law', 'sliding_friction_v', 'static_threshold_um_s2',
+    'peng_law', 'scaled_law', 'sliding_friction_v', 'static_threshold_um_s2',
 ]
 
 #: Pivot gain of (9), um/s^2 per V.
@@ -240,6 +241,23 @@ class PivotLaw:
         if self.bias:
             return ku + kb * math.atan(cb * y)
         return ku
+
+
+def scaled_law(law: PivotLaw, bias_scale: float = 1.0, friction_scale: float = 1.0) -> PivotLaw:
+    """``law`` of a drive whose bias and friction are ``bias_scale`` and ``friction_scale``
+    times as strong: the bias amplitude, and every friction acceleration (the input-coupled
+    terms, Coulomb, v^2, viscous and the break-away threshold) scaled; 1, 1: ``law`` itself.
+    """
+    b = _finite('bias_scale', bias_scale)
+    f = _finite('friction_scale', friction_scale)
+    if b < 0.0 or f < 0.0:
+        raise ValueError(f'bias_scale and friction_scale must be >= 0, got {b!r}, {f!r}')
+    if b == 1.0 and f == 1.0:
+        return law
+    return dataclasses.replace(
+        law, kb_um_s2=law.kb_um_s2 * b, cyu_um_s2_per_um_v=law.cyu_um_s2_per_um_v * f,
+        syu_um_s2_per_um_v=law.syu_um_s2_per_um_v * f, cvv_per_um=law.cvv_per_um * f,
+        fc_um_s2=law.fc_um_s2 * f, cd_per_s=law.cd_per_s * f, s0_um_s2=law.s0_um_s2 * f)
 
 
 PIVOT_SCALINGS = ('torque', 'volt')
