@@ -6,7 +6,8 @@ error rejection at 10 Hz and -3 dB bandwidth (linearised loop with the add-on), 
 radius of the linearised loop, and Theorem 1's verdict. Writes one heat map PNG per metric
 (hdd_studies.design.map_figure: the Theorem 1 and linear stability limits as lines, the
 configuration's own point marked, a legend for each) and, with --json, the grid. See
-docs/certificate.md.
+docs/certificate.md. The cells are computed on a Dask cluster: an embedded one of this
+machine, or the one of --scheduler (docs/deployment.md).
 
 Usage::
 
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_nn.rbf import CONFIG_NAMES
+from hdd_studies.cluster import add_cluster_arguments, cluster_of
 from hdd_studies.design.loops import LOOP_NAMES
 from hdd_studies.design.map_figure import make_maps
 
@@ -42,10 +44,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--grid', type=_grid, default=40, metavar='N', help='N x N cells (40)')
     p.add_argument('--out', type=Path, required=True, metavar='DIR')
     p.add_argument('--json', type=Path, metavar='PATH', help='write the grid as JSON')
+    add_cluster_arguments(p)
     args = p.parse_args(argv)
     check_output_dir(p, '--out', args.out)
     check_output_path(p, '--json', args.json)
-    print(make_maps(args.loop, args.nn, args.grid, args.out, args.json).summary())
+    with cluster_of(args, 'map.py') as runner:
+        run = make_maps(args.loop, args.nn, args.grid, args.out, args.json, runner)
+    print(run.summary())
     return 0
 
 

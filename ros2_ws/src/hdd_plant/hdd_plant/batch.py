@@ -34,7 +34,7 @@ import numpy as np
 from hdd_common.batching import shared_or_array
 from hdd_plant.flex import FlexDiscretisation
 from hdd_plant.model import PlantParams, VcmPlant
-from hdd_plant.peng import PivotLaw, peng_law
+from hdd_plant.peng import PivotLaw
 from hdd_plant.spinstand import SPINSTAND_SECTIONS, SpinDisk, SpinStandParams, flex_matrix
 
 # Drive-to-drive coefficients (gain, law, flexible modes) come from each run's PlantParams; the
@@ -385,7 +385,9 @@ def _at(x, idx: np.ndarray):
 
 
 _DISK_FIELDS = tuple(f.name for f in dataclasses.fields(SpinStandParams)
-                     if f.name not in ('gain_um_s2_per_v', 'disturbance', 'substeps'))
+                     if f.name not in ('gain_um_s2_per_v', 'disturbance', 'substeps',
+                                       'bias_scale', 'friction_scale', 'mode_frequency_scales',
+                                       'mode_damping_scales'))
 
 
 def _disk_key(p: SpinStandParams) -> tuple:
@@ -405,9 +407,15 @@ class BatchSpinStand:
         measurement and the gain K (with the law coefficients that scale with it) may differ.
     n_steps : int
         Samples the runs will be advanced (the disturbance sequences are drawn up front).
+    rowwise : bool
+        Advance each run's flexible modes row by row with its own matrix (its own mode scales,
+        bias and friction may then differ too), so that a run's bits do not depend on the
+        other runs of the batch (:func:`rowwise_product`); default False: one BLAS product of
+        the stand's modes for every run (the runs must then share the modes).
     """
 
-    def __init__(self, params: Sequence[SpinStandParams], n_steps: int) -> None:
+    def __init__(self, params: Sequence[SpinStandParams], n_steps: int,
+                 rowwise: bool = False) -> None:
         params = list(params)
         if not params:
             raise ValueError('need at least one run')
@@ -423,16 +431,30 @@ class BatchSpinStand:
         self.n_steps = int(n_steps)
         self.ts_s = p0.ts_s
         self._kg = shared_or_array([p.gain_um_s2_per_v for p in params])
+        def drive(p):  # what the law and the modes depend on beyond the shared structure
+            return (p.gain_um_s2_per_v, p.bias_scale, p.friction_scale,
+                    p.mode_frequency_scales, p.mode_damping_scales)
+
+        if not rowwise:
+            for p in params:
+                if drive(p)[1:] != drive(p0)[1:]:
+                    raise ValueError('runs of other bias, friction or modes need rowwise=True')
         laws = {}
         for p in params:
-            g = p.gain_um_s2_per_v
-            if g not in laws:
-                laws[g] = peng_law(p0.disturbance, g, p0.pivot_scaling)
-        self._law = _LawVec([laws[p.gain_um_s2_per_v] for p in params])
+            if drive(p) not in laws:
+                laws[drive(p)] = p.law()
+        self._law = _LawVec([laws[drive(p)] for p in params])
         self._law_at = self._law.take
         self._n1, self._h1, self._n2, self._h2 = p0.pieces
         pieces = (self._h1,) * self._n1 + (self._h2,) * self._n2
         self._mat_t = np.ascontiguousarray(flex_matrix(SPINSTAND_SECTIONS, pieces).T)
+        self._mats_t = None
+        if rowwise:
+            mats: dict[tuple, np.ndarray] = {}
+            for p in params:
+                if drive(p)[3:] not in mats:
+                    mats[drive(p)[3:]] = flex_matrix(p.sections(), pieces).T
+            self._mats_t = np.ascontiguousarray(np.stack([mats[drive(p)[3:]] for p in params]))
         self._nx = self._mat_t.shape[1] - 1
         self._m = self._n1 + self._n2
         self._delay = p0.delay_s
@@ -573,7 +595,7 @@ class BatchSpinStand:
         if self._n1:
             self._interval(self._u_prev, kg * self._u_prev + w, self._n1, self._h1, 0)
         self._interval(u, kg * u + w, self._n2, self._h2, self._n1)
-        out = z @ self._mat_t
+        out = z @ self._mat_t if self._mats_t is None else rowwise_product(z, self._mats_t)
         z[:, :nx] = out[:, :nx]
         self.head = out[:, nx].copy()
         if self._law.bias or self._law.friction:

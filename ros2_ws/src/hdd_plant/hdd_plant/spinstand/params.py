@@ -133,6 +133,13 @@ class SpinStandParams:
         phases), default off.
     drift_rms_um_s2 : float
         Its RMS, um/s^2 (scaled like the track bias).
+    bias_scale, friction_scale : float
+        Bias and friction of this drive as multiples of the law's (>= 0;
+        :func:`hdd_plant.peng.scaled_law`).
+    mode_frequency_scales, mode_damping_scales : tuple of float
+        Empty (the stand's flexible modes) or one positive factor per section of
+        :data:`~hdd_plant.spinstand.SPINSTAND_SECTIONS`: each mode's frequency and pole damping
+        as multiples of the stand's (:func:`hdd_plant.flex.scaled_sections`).
     """
 
     ts_s: float = SPINSTAND_TS_S
@@ -155,6 +162,10 @@ class SpinStandParams:
     track_bias_um_s2: float = TRACK_BIAS_UM_S2
     drift: bool = False
     drift_rms_um_s2: float = DRIFT_RMS_UM_S2
+    bias_scale: float = 1.0
+    friction_scale: float = 1.0
+    mode_frequency_scales: tuple[float, ...] = ()
+    mode_damping_scales: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -181,6 +192,11 @@ class SpinStandParams:
                 if v not in PIVOT_SCALINGS:
                     raise ValueError(
                         f'pivot_scaling must be one of {", ".join(PIVOT_SCALINGS)}, got {v!r}')
+            elif f.name in ('mode_frequency_scales', 'mode_damping_scales'):
+                if isinstance(v, (str, bytes)) or not hasattr(v, '__iter__'):
+                    raise ValueError(f'{f.name} must be a sequence, got {v!r}')
+                object.__setattr__(self, f.name, tuple(
+                    real_value(f'{f.name}[{i}]', a, positive=True) for i, a in enumerate(v)))
             elif f.name == 'rro_amplitudes_um':
                 if isinstance(v, (str, bytes)) or not hasattr(v, '__iter__'):
                     raise ValueError(f'rro_amplitudes_um must be a sequence, got {v!r}')
@@ -196,6 +212,22 @@ class SpinStandParams:
         if self.substeps < (2 if self.delay_s > 0.0 else 1):
             raise ValueError(f'substeps must be >= 2 with a delay (>= 1 without), '
                              f'got {self.substeps!r}')
+        self.sections()  # validates the mode scales
+
+    def sections(self) -> tuple:
+        """The flexible modes of this drive: the stand's sections with its mode scales."""
+        from hdd_plant.flex import scaled_sections
+        from hdd_plant.spinstand.model import SPINSTAND_SECTIONS
+
+        return scaled_sections(SPINSTAND_SECTIONS, self.mode_frequency_scales,
+                               self.mode_damping_scales)
+
+    def law(self):
+        """Peng's law carried over to this drive (gain, pivot scaling, bias and friction)."""
+        from hdd_plant.peng import peng_law, scaled_law
+
+        return scaled_law(peng_law(self.disturbance, self.gain_um_s2_per_v, self.pivot_scaling),
+                          self.bias_scale, self.friction_scale)
 
     @property
     def pieces(self) -> tuple[int, float, int, float]:

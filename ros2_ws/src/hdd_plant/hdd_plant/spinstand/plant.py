@@ -14,9 +14,7 @@ import math
 import numpy as np
 
 from hdd_plant.flex import flex_matrix
-from hdd_plant.peng import peng_law
 from hdd_plant.spinstand.disk import SpinDisk
-from hdd_plant.spinstand.model import SPINSTAND_SECTIONS
 from hdd_plant.spinstand.params import SpinStandParams
 from hdd_plant.spinstand.pivot import pivot_interval
 
@@ -41,10 +39,10 @@ class SpinStandPlant:
         self.params = params if params is not None else SpinStandParams()
         p = self.params
         self._k_gain = p.gain_um_s2_per_v
-        self._law = peng_law(p.disturbance, p.gain_um_s2_per_v, p.pivot_scaling)
+        self._law = p.law()
         self._n1, self._h1, self._n2, self._h2 = p.pieces
         pieces = (self._h1,) * self._n1 + (self._h2,) * self._n2
-        self._mat = flex_matrix(SPINSTAND_SECTIONS, pieces)
+        self._mat = flex_matrix(p.sections(), pieces)
         self._nx = self._mat.shape[0] - 1
         self._m = self._n1 + self._n2
         self._ys = [0.0] * (self._m + 1)

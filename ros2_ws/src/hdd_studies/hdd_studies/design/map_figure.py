@@ -42,13 +42,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from matplotlib.transforms import offset_copy  # noqa: E402
 
 from hdd_nn.rbf import RbfConfig, resolve_config  # noqa: E402
-from hdd_studies.design.loops import build_loop  # noqa: E402
-from hdd_studies.design.maps import (  # noqa: E402
-    grid_axes,
-    section5_performance,
-    section6_performance,
-    stability_maps,
-)
+from hdd_studies.design.maps import compute_maps, grid_axes  # noqa: E402
 from hdd_studies.plots import save_figure  # noqa: E402
 
 __all__ = ['METRICS', 'CentredNorm', 'MapMetric', 'MapRun', 'build_map_figure', 'make_maps',
@@ -433,7 +427,7 @@ def _jsonable(a) -> list:
 
 
 def make_maps(loop_name: str, config_name: str, grid: int, out_dir: str | Path,
-              json_path: str | Path | None = None) -> MapRun:
+              json_path: str | Path | None = None, runner=None) -> MapRun:
     """Compute the maps of a configuration on a loop, write one figure per metric and the grid.
 
     Parameters
@@ -448,20 +442,18 @@ def make_maps(loop_name: str, config_name: str, grid: int, out_dir: str | Path,
         Directory of the figures ``<loop>_<config>_<metric>.png`` (created).
     json_path : path-like, optional
         Where to write the grid as JSON.
+    runner : optional
+        Where the cells are computed (:func:`hdd_studies.design.maps.compute_maps`; default
+        here).
 
     Returns
     -------
     MapRun
     """
     cfg = resolve_config(config_name)
-    loop = build_loop(loop_name)
     gammas, sigmas = grid_axes(cfg, grid)
     t0 = time.perf_counter()
-    stab = stability_maps(loop, cfg, gammas, sigmas)
-    if loop_name == 'section5':
-        perf = section5_performance(cfg, gammas, sigmas)
-    else:
-        perf = section6_performance(loop_name, cfg, gammas, sigmas)
+    stab, perf = compute_maps(loop_name, cfg, gammas, sigmas, runner)
     elapsed = time.perf_counter() - t0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

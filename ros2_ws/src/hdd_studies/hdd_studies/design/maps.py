@@ -25,7 +25,8 @@ from hdd_nn.rbf import RbfConfig
 from hdd_studies.design.certificate import frequency_grid, linear_stability_gain_limit
 from hdd_studies.design.loops import ClosedLoop, addon_gain, law_sign, with_addon
 
-__all__ = ['grid_axes', 'section5_performance', 'section6_performance', 'stability_maps']
+__all__ = ['compute_maps', 'grid_axes', 'map_task', 'section5_performance', 'section6_performance',
+           'stability_maps']
 
 
 def grid_axes(config: RbfConfig, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -139,3 +140,42 @@ def section6_performance(loop_name: str, config: RbfConfig, gammas: np.ndarray,
             er[i, j] = db[0]
             bw[i, j] = bandwidth_3db(f[1:], db[1:])
     return {'error_rejection_10hz_db': er, 'bandwidth_3db_hz': bw}
+
+
+STABILITY_ROWS_PER_TASK = 5
+"""Sigma rows of the stability maps per task (:func:`compute_maps` on a cluster)."""
+
+
+def map_task(kind: str, loop_name: str, config: RbfConfig, gammas: np.ndarray,
+             sigmas: np.ndarray) -> dict[str, np.ndarray]:
+    """One task of :func:`compute_maps`, a pure function of its arguments.
+
+    ``kind`` 'stability': :func:`stability_maps` of the rows ``sigmas`` (each row depends on
+    its own sigma only, so rows computed apart are the same bits); 'performance': the loop's
+    performance maps (:func:`section5_performance`, one engine call for every cell, or
+    :func:`section6_performance`).
+    """
+    from hdd_studies.design.loops import build_loop
+
+    if kind == 'stability':
+        return stability_maps(build_loop(loop_name), config, gammas, sigmas)
+    if loop_name == 'section5':
+        return section5_performance(config, gammas, sigmas)
+    return section6_performance(loop_name, config, gammas, sigmas)
+
+
+def compute_maps(loop_name: str, config: RbfConfig, gammas: np.ndarray, sigmas: np.ndarray,
+                 runner=None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """(stability maps, performance maps) of a grid: here, or as tasks of ``runner``
+    (:mod:`hdd_studies.cluster`): the performance maps as one task, the stability maps in
+    chunks of :data:`STABILITY_ROWS_PER_TASK` sigma rows; the same bits either way."""
+    if runner is None:
+        return (map_task('stability', loop_name, config, gammas, sigmas),
+                map_task('performance', loop_name, config, gammas, sigmas))
+    step = STABILITY_ROWS_PER_TASK
+    tasks = [('performance', loop_name, config, gammas, sigmas)]
+    tasks += [('stability', loop_name, config, gammas, sigmas[i:i + step])
+              for i in range(0, sigmas.size, step)]
+    perf, *rows = runner.map(map_task, tasks, label=f'map-{loop_name}')
+    stab = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    return stab, perf

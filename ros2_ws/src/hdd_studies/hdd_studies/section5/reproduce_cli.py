@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from hdd_common.cli import OneLineParser, check_output_dir, exit_on_failure
+from hdd_studies.cluster import add_cluster_arguments, cluster_of
 
 __all__ = ['build_parser', 'run']
 
@@ -36,7 +37,9 @@ def build_parser(doc: str) -> OneLineParser:
     p.add_argument('--bags', type=Path, metavar='DIR',
                    help='new directory for the bags (default bags/sim_study_<date-time>)')
     p.add_argument('--inprocess', action='store_true',
-                   help='run the study in this process instead of through the ROS graph')
+                   help='run the study with the in-process loop (on a Dask cluster: an '
+                        'embedded one, or that of --scheduler) instead of through the ROS graph')
+    add_cluster_arguments(p)
     return p
 
 
@@ -50,6 +53,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         with 130 (:func:`hdd_common.cli.exit_on_failure`).
     """
     check_output_dir(p, '--out', args.out)
+    if not args.inprocess and (args.scheduler is not None or args.workers is not None):
+        p.error('--scheduler and --workers apply to --inprocess (the graph runs its nodes)')
     if args.bags is not None and args.bags.exists():
         p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')
     t0 = time.perf_counter()
@@ -58,9 +63,10 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
           flush=True)
     if args.inprocess:
         from hdd_studies.section5.reproduction import run_study
-        run_study(args.out, progress=lambda s: print(s, flush=True),
-                  how='Runs: in-process loop (`hdd_studies.section5.loop.simulate`), 60 ms, '
-                      'Ts = 0.1 ms.')
+        with cluster_of(args, 'reproduce.py') as cluster:
+            run_study(args.out, progress=lambda s: print(s, flush=True),
+                      how='Runs: in-process loop (`hdd_studies.section5.loop.simulate`), 60 ms, '
+                          'Ts = 0.1 ms.', cluster=cluster)
         report = args.out / 'report.md'
     else:
         from hdd_bringup.graph import GraphError, install_sigterm_handler

@@ -116,15 +116,23 @@ def write_report(runs: list[StudyRun], out_dir: Path, title: str, how: str,
 
 def run_study(out_dir: Path, runner: Runner = inprocess_runner,
               amplitudes: Iterable[float] = AMPLITUDES_UM, progress=print,
-              title: str = 'Section 5 reproduction', how: str = '') -> list[StudyRun]:
-    """Run every case of the study with ``runner``, write figures and the report."""
+              title: str = 'Section 5 reproduction', how: str = '',
+              cluster=None) -> list[StudyRun]:
+    """Run every case of the study with ``runner``, write figures and the report.
+
+    With a ``cluster`` (:mod:`hdd_studies.cluster`) every scenario is one task of it, all
+    submitted at once (``runner`` must then be a picklable function, such as
+    :func:`inprocess_runner`); the results are those of ``runner`` here, bit for bit.
+    """
     from hdd_studies.plots import Curve, step_figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     todo = study_scenarios(amplitudes)
+    results = (cluster.map(runner, [(sc,) for _, sc in todo], label='section5-study')
+               if cluster is not None else None)
     runs = []
     for i, (case, sc) in enumerate(todo, 1):
-        metrics, trace = runner(sc)
+        metrics, trace = results[i - 1] if results is not None else runner(sc)
         runs.append(StudyRun(case, sc, metrics, trace))
         progress(f'[{i}/{len(todo)}] {sc.amplitude_um:g} um {case}: settling '
                  f'{_ms(metrics["settling_time_s"])} ms, overshoot {metrics["overshoot"]:.3f}')

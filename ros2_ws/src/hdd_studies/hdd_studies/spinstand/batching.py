@@ -13,7 +13,7 @@ import numpy as np
 from hdd_studies.spinstand.loops import LOOPS, batched_runs
 from hdd_studies.spinstand.progress import Progress
 
-__all__ = ['RunBatch', 'sine_demand']
+__all__ = ['RunBatch', 'engine_call', 'run_batches', 'sine_demand']
 
 
 def sine_demand(f_hz: np.ndarray, amplitude_um: float, n_steps: int, ts_s: float) -> np.ndarray:
@@ -59,20 +59,60 @@ class RunBatch:
         self.step_at.append(int(step_at))
         self.groups.append(int(group))
 
-    def run(self, loop: str, n_steps: int, opts: dict, prog: Progress, label: str,
-            record: tuple[str, ...]) -> dict:
-        """Advance every run over ``n_steps`` samples; ``out`` of :func:`batched_runs`."""
-        ts = LOOPS[loop].ts_s
-        step = np.array(self.step_at) >= 0
-        dem = np.array(self.amp)[:, None] * sine_demand(np.array(self.f), 1.0, n_steps, ts)
-        if step.any():
-            k = np.arange(n_steps)
-            dem[step] = np.where(k[None, :] >= np.array(self.step_at)[step][:, None],
-                                 np.array(self.amp)[step][:, None], 0.0)
+    def call(self, loop: str, n_steps: int, opts: dict, record: tuple[str, ...]) -> tuple:
+        """The arguments of :func:`engine_call` that advance every run over ``n_steps``."""
         groups = self.groups if any(g >= 0 for g in self.groups) else None
         units = self.units if len(set(self.units)) > 1 else self.units[0]
         if loop != 'section6':
             units = 1.0
+        return (loop, list(self.rbf), list(self.seeds), list(self.f), list(self.amp),
+                list(self.step_at), n_steps, dict(opts), tuple(record), units, groups)
+
+    def run(self, loop: str, n_steps: int, opts: dict, prog: Progress, label: str,
+            record: tuple[str, ...]) -> dict:
+        """Advance every run over ``n_steps`` samples here; ``out`` of :func:`batched_runs`."""
         prog.start(f'{loop}: {label} ({len(self.seeds)} runs)')
-        return batched_runs(loop, self.rbf, self.seeds, dem, record=record, progress=prog,
-                            sensor_um_per_unit=units, weight_groups=groups, **opts)
+        return engine_call(*self.call(loop, n_steps, opts, record), progress=prog)
+
+
+def engine_call(loop: str, rbf: list, seeds: list[int], f: list[float], amp: list[float],
+                step_at: list[int], n_steps: int, opts: dict, record: tuple[str, ...],
+                units, groups, progress=None) -> dict:
+    """One call of the batched engine, a pure function of its arguments (a task of a study).
+
+    Run i has the add-on ``rbf[i]``, seed ``seeds[i]`` and a sine demand
+    ``amp[i] sin(2 pi f[i] t)`` (f = 0, amp = 0: d = 0), or a step of ``amp[i]`` at sample
+    ``step_at[i]`` (>= 0); ``units``, ``groups`` and ``opts`` go to :func:`batched_runs`.
+
+    Returns
+    -------
+    dict of str -> ndarray
+        ``out`` of :func:`batched_runs` (shape (n_runs, n_steps) each).
+    """
+    ts = LOOPS[loop].ts_s
+    step = np.array(step_at) >= 0
+    dem = np.array(amp)[:, None] * sine_demand(np.array(f), 1.0, n_steps, ts)
+    if step.any():
+        k = np.arange(n_steps)
+        dem[step] = np.where(k[None, :] >= np.array(step_at)[step][:, None],
+                             np.array(amp)[step][:, None], 0.0)
+    return batched_runs(loop, rbf, seeds, dem, record=record, progress=progress,
+                        sensor_um_per_unit=units, weight_groups=groups, **opts)
+
+
+def run_batches(calls: list[tuple[RunBatch, str, int, dict, str, tuple[str, ...]]],
+                prog: Progress, runner=None) -> list[dict]:
+    """Several independent batches [(batch, loop, n_steps, opts, label, record)]: one after the
+    other here (``runner`` None), or as one task each of ``runner``
+    (:mod:`hdd_studies.cluster`), all at once. One batch is one engine call either way, so the
+    results are the same bits (a batch split into chunks would not be: the shared G_r of the
+    Section 6 plant is one BLAS product of all its rows)."""
+    if runner is None:
+        return [b.run(loop, n, opts, prog, label, record)
+                for b, loop, n, opts, label, record in calls]
+    loops = sorted({c[1] for c in calls})
+    prog.start(f'{"+".join(loops)}: ' + ' | '.join(c[4] for c in calls)[:60]
+               + f' ({sum(len(c[0].seeds) for c in calls)} runs, {len(calls)} tasks)')
+    return runner.map(engine_call, [b.call(loop, n, opts, record)
+                                    for b, loop, n, opts, _, record in calls],
+                      label='-'.join(loops), progress=prog)

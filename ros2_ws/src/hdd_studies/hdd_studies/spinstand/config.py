@@ -93,8 +93,9 @@ class StudyConfig:
         Fraction of the total change of the mean weights (and of the linear loop's steady
         error) that ends adaptation.
     processes : int
-        1: the loops one after the other; 2 (default): the Section 5 loop in a second process
-        while the Section 6 loop runs (the results are the same).
+        On a cluster (:mod:`hdd_studies.cluster`): 1, the loops' engine calls one loop after
+        the other; 2 (default), the Section 5 loop's submitted while the Section 6 loop's run
+        (the results are the same).
     """
 
     loops: tuple[str, ...] = ('section6', 'section5')

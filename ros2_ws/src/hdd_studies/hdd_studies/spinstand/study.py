@@ -28,13 +28,12 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import math
-import multiprocessing
 import time
 from dataclasses import asdict
 
 import numpy as np
 
-from hdd_studies.spinstand.batching import RunBatch
+from hdd_studies.spinstand.batching import RunBatch, run_batches
 from hdd_studies.spinstand.config import PAPER, StudyConfig
 from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.measure import closed_loop_poles, error_rejection_db, log_grid, margins
@@ -59,8 +58,9 @@ __all__ = ['BAND_TOLERANCE_DB', 'PAPER', 'SENSITIVITY_CONFIGS', 'SENSITIVITY_VAR
 
 
 def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
-             reading: str | None = None) -> dict:
-    """All measurements of one loop (Section 6: under ``reading``, default the default one).
+             reading: str | None = None, runner=None) -> dict:
+    """All measurements of one loop (Section 6: under ``reading``, default the default one);
+    its engine calls here, or as tasks of ``runner`` (:mod:`hdd_studies.cluster`).
 
     Returns
     -------
@@ -68,12 +68,15 @@ def run_loop(loop: str, cfg: StudyConfig, progress: Progress | None = None,
         ``summary`` (JSON-ready numbers: margins and, per configuration, the error rejection,
         spectrum and step figures) and ``curves`` (arrays for the figures).
     """
-    return run_readings(loop, [(reading, cfg)], progress)[0]
+    return run_readings(loop, [(reading, cfg)], progress, runner)[0]
 
 
 def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
-                 progress: Progress | None = None) -> list[dict]:
+                 progress: Progress | None = None, runner=None) -> list[dict]:
     """:func:`run_loop` under several readings at once: their runs share the engine calls.
+
+    The first two engine calls (the long and the short batch) are independent: with a
+    ``runner`` they run as two tasks at once; the peak refinement follows them.
 
     Parameters
     ----------
@@ -136,11 +139,6 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
         ctx.add_spectra(long_b, n_settle)
     n_long = n_settle + n_window
     lbl = 'readings x ' if len(ctxs) > 1 else ''
-    out = long_b.run(loop, n_long, opts, prog, f'{lbl}sweep < '
-                     f'{cfg0.min_periods / SHORT_WINDOW_S:g} Hz + spectra + DF',
-                     ('y', 'd'))
-    distribute_runs(long_b, out, n_long)
-    del out
 
     # --- batch 2 (short): high frequencies, the bands at the maxima, the averaged steps -------
     short_b = RunBatch()
@@ -152,10 +150,14 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
                       n_short, 'band')
         group = ctx.add_steps(short_b, n_pre, group)
     n_sh = max(n_settle + n_short, n_c)
-    out = short_b.run(loop, n_sh, opts, prog, f'{lbl}sweep > '
-                      f'{cfg0.min_periods / SHORT_WINDOW_S:g} Hz + steps', ('y', 'd'))
-    distribute_runs(short_b, out, n_sh, n_c)
-    del out
+    f_split = f'{cfg0.min_periods / SHORT_WINDOW_S:g} Hz'
+    outs = run_batches(
+        [(long_b, loop, n_long, opts, f'{lbl}sweep < {f_split} + spectra + DF', ('y', 'd')),
+         (short_b, loop, n_sh, opts, f'{lbl}sweep > {f_split} + steps', ('y', 'd'))],
+        prog, runner)
+    distribute_runs(long_b, outs[0], n_long)
+    distribute_runs(short_b, outs[1], n_sh, n_c)
+    del outs
 
     def collect(ctx, band: bool) -> None:
         for c in names:
@@ -180,8 +182,8 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
                 own = np.geomspace(lo, hi, cfg0.refine + 2)[1:-1]
                 plan.extend((c, f, 2000 + len(band) + j) for j, f in enumerate(own))
             ctx.add_sines(ref_b, plan, n_short)
-        out = ref_b.run(loop, n_settle + n_short, opts, prog, 'sweep, peak refinement',
-                        ('y', 'd'))
+        out, = run_batches([(ref_b, loop, n_settle + n_short, opts, 'sweep, peak refinement',
+                             ('y', 'd'))], prog, runner)
         distribute_runs(ref_b, out, n_settle + n_short)
         del out
         for ctx in ctxs:
@@ -195,20 +197,20 @@ def run_readings(loop: str, items: list[tuple[str | None, StudyConfig]],
     return [figures_of_merit(ctx, geo, mg, poles, df_freqs, analytic) for ctx in ctxs]
 
 
-def _section5_worker(cfg: StudyConfig, enabled: bool) -> tuple[dict, float]:
-    prog = Progress(enabled)
-    prog.tty = False  # whole lines: the other loop's bar shares the terminal
+def _timed_loop(loop: str, cfg: StudyConfig, prog: Progress, runner) -> tuple[dict, float]:
     t1 = time.perf_counter()
-    res = run_loop('section5', cfg, prog, None)
+    res = run_loop(loop, cfg, prog, None, runner)
     return res, time.perf_counter() - t1
 
 
-def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
+def run_study(cfg: StudyConfig, progress: Progress | None = None, runner=None) -> dict:
     """Run every loop of ``cfg``; the Section 6 loop under every reading of ``cfg.readings``.
 
-    The Section 6 readings share their engine calls (:func:`run_readings`); with both loops,
-    the Section 5 loop runs at the same time in a second process when ``cfg.processes`` is 2
-    (its Peng plant is stepped run by run, the spin stand is vectorised).
+    The Section 6 readings share their engine calls (:func:`run_readings`). Without a
+    ``runner`` every engine call runs here, one after the other. With one
+    (:mod:`hdd_studies.cluster`) each engine call is a task; with both loops and
+    ``cfg.processes`` 2 the Section 5 loop's tasks are submitted from a second thread while
+    the Section 6 loop's run (the results are the same bits either way).
 
     Returns
     -------
@@ -221,34 +223,33 @@ def run_study(cfg: StudyConfig, progress: Progress | None = None) -> dict:
     loops, curves, times, readings, rcurves = {}, {}, {}, {}, {}
     prog = progress if progress is not None else Progress(False)
     s5 = None
-    pool = None
-    if 'section5' in cfg.loops and 'section6' in cfg.loops and cfg.processes > 1:
-        ctx = multiprocessing.get_context('fork' if 'fork' in
-                                          multiprocessing.get_all_start_methods() else None)
-        pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=ctx)
-        s5 = pool.submit(_section5_worker, cfg, prog.enabled)
+    side = None
+    if (runner is not None and 'section5' in cfg.loops and 'section6' in cfg.loops
+            and cfg.processes > 1):
+        side = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix='section5')
+        prog5 = Progress(prog.enabled, prog.stream)
+        prog.tty = prog5.tty = False  # whole lines: the two loops share the terminal
+        s5 = side.submit(_timed_loop, 'section5', cfg, prog5, runner)
     try:
         for loop in cfg.loops:
             if loop == 'section6':
                 t1 = time.perf_counter()
                 items = reading_configs(cfg)
-                for (reading, _), res in zip(items, run_readings(loop, items, prog),
+                for (reading, _), res in zip(items, run_readings(loop, items, prog, runner),
                                              strict=True):
                     readings[reading], rcurves[reading] = res['summary'], res['curves']
                 times['section6'] = time.perf_counter() - t1
                 loops[loop], curves[loop] = readings[items[0][0]], rcurves[items[0][0]]
             elif s5 is None:
-                t1 = time.perf_counter()
-                res = run_loop(loop, cfg, prog, None)
-                times[loop] = time.perf_counter() - t1
+                res, times[loop] = _timed_loop(loop, cfg, prog, runner)
                 loops[loop], curves[loop] = res['summary'], res['curves']
         if s5 is not None:
             res, times['section5'] = s5.result()
             loops['section5'], curves['section5'] = res['summary'], res['curves']
             loops = {k: loops[k] for k in cfg.loops}
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        if side is not None:
+            side.shutdown(cancel_futures=True)
     if cfg.sensitivity and 'section6' in cfg.loops:
         t1 = time.perf_counter()
         sens = run_sensitivity(cfg, progress)

@@ -13,6 +13,7 @@ from pathlib import Path
 from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_nn.rbf import READINGS
 from hdd_plant.spinstand import MEASUREMENTS, PIVOT_SCALINGS
+from hdd_studies.cluster import add_cluster_arguments, cluster_of
 from hdd_studies.spinstand.config import StudyConfig
 from hdd_studies.spinstand.loops import LOOPS
 from hdd_studies.spinstand.progress import Progress
@@ -116,12 +117,15 @@ def build_parser(doc: str) -> OneLineParser:
     p.add_argument('--no-sensitivity', action='store_true', help='(the default; kept)')
     p.add_argument('--no-figures', action='store_true', help='skip the PNGs')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_cluster_arguments(p)
     return p
 
 
 def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    """Check the flags (one-line usage errors through ``p``), run the study, write its report,
-    figures and JSON, and print the report's path; exit code 0."""
+    """Check the flags (one-line usage errors through ``p``), run the study on the cluster of
+    ``--scheduler`` (else an embedded one, :mod:`hdd_studies.cluster`), write its report,
+    figures and JSON, and print the report's path; exit code 0 (an unreachable scheduler: one
+    line, 1)."""
     check_output_dir(p, '--out', args.out)
     if args.json is not None and args.json.parent.resolve() != args.out.resolve():
         check_output_path(p, '--json', args.json)  # (inside --out: once --out exists)
@@ -152,7 +156,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
     check_output_path(p, '--json', args.json)
     t0 = time.perf_counter()
-    res = run_study(cfg, Progress(not args.quiet))
+    with cluster_of(args, 'spinstand.py', quiet=args.quiet) as runner:
+        res = run_study(cfg, Progress(not args.quiet), runner)
     figures = [] if args.no_figures else write_figures(res['curves'], res['summary'], args.out)
     report = write_report(res['summary'], args.out, figures)
     if args.json is not None:
