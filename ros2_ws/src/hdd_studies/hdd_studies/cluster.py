@@ -28,11 +28,16 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-__all__ = ['SCHEDULER_ENV', 'ClusterError', 'DaskRunner', 'SerialRunner', 'add_cluster_arguments',
+__all__ = ['SCHEDULER_ENV', 'WORKER_PRELOAD', 'ClusterError', 'DaskRunner', 'SerialRunner',
+           'add_cluster_arguments',
            'cluster_of', 'machine_workers', 'study_cluster']
 
 SCHEDULER_ENV = 'HDD_SERVO_SCHEDULER'
 """Environment variable naming the scheduler of an existing cluster (``--scheduler`` wins)."""
+
+WORKER_PRELOAD = 'hdd_studies.worker_env'
+"""The nanny preload every worker of a study runs with (``dask worker --preload-nanny``): BLAS
+threads as in any process of its host, so that the figures are the bits of a run here."""
 
 CONNECT_TIMEOUT_S = 10.0
 """How long a client tries to reach a named scheduler before giving up, s."""
@@ -167,7 +172,8 @@ def study_cluster(scheduler: str | None = None, workers: int | None = None, *,
             n = workers if workers is not None else machine_workers()
             try:
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=':0', silence_logs=logging.WARNING)
+                                       dashboard_address=':0', silence_logs=logging.WARNING,
+                                       preload_nanny=[WORKER_PRELOAD])
                 client = Client(cluster, set_as_default=False)
             except (OSError, TimeoutError, RuntimeError) as exc:
                 raise ClusterError(f'cannot start the embedded Dask cluster: {exc}') from None
