@@ -79,6 +79,20 @@ def finite(kind: str, positive: bool = False, bound: float | None = None):
     return parse
 
 
+def integer(kind: str, low: int):
+    """An argparse type: an integer >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{kind} must be an integer, got {text!r}') \
+                from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f'{kind} must be >= {low}, got {text!r}')
+        return v
+    return parse
+
+
 PLOT_SUFFIXES = {'.png': b'\x89PNG', '.pdf': b'%PDF', '.svg': b'<'}
 """Figure formats and the first bytes of such a file."""
 

@@ -196,26 +196,15 @@ def study_cluster(scheduler: str | None = None, workers: int | None = None, *,
 
 def add_cluster_arguments(p) -> None:
     """``--scheduler ADDRESS`` and ``--workers N`` of every study script."""
+    from hdd_common.cli import integer
+
     p.add_argument('--scheduler', metavar='ADDRESS', default=None,
                    help='run the batches on the Dask cluster of this scheduler '
                         f'(tcp://host:8786; default ${SCHEDULER_ENV}, else an embedded cluster '
                         'of this machine, started and stopped with the study)')
-    p.add_argument('--workers', type=_positive_int, default=None, metavar='N',
+    p.add_argument('--workers', type=integer('--workers', 1), default=None, metavar='N',
                    help=f'worker processes of the embedded cluster (default one per core: '
                         f'{machine_workers()}; ignored with --scheduler)')
-
-
-def _positive_int(text: str) -> int:
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'--workers must be an integer, got {text!r}') \
-            from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f'--workers must be >= 1, got {text!r}')
-    return v
 
 
 @contextlib.contextmanager

@@ -8,7 +8,7 @@ import json
 import time
 from pathlib import Path
 
-from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
+from hdd_common.cli import OneLineParser, check_output_dir, check_output_path, integer
 from hdd_studies.cluster import add_cluster_arguments, cluster_of
 from hdd_studies.montecarlo.runs import (
     DEFAULT_COMPENSATORS,
@@ -19,19 +19,6 @@ from hdd_studies.montecarlo.runs import (
 from hdd_studies.montecarlo.tolerance import Tolerance, parse_tolerance
 
 __all__ = ['build_parser', 'format_summary', 'run']
-
-
-def _count(flag: str, low: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'{flag} must be an integer, got {text!r}') \
-                from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f'{flag} must be >= {low}, got {text!r}')
-        return v
-    return parse
 
 
 def _tolerance(text: str) -> Tolerance:
@@ -54,15 +41,15 @@ def build_parser(doc: str) -> OneLineParser:
                    help="registered add-on names, 'linear' for none (default section5: "
                         f"{','.join(DEFAULT_COMPENSATORS['section5'])}; section6: "
                         f"{','.join(DEFAULT_COMPENSATORS['section6'])})")
-    p.add_argument('--runs', type=_count('--runs', 1), default=d.runs, metavar='N',
+    p.add_argument('--runs', type=integer('--runs', 1), default=d.runs, metavar='N',
                    help=f'drives in the population (default {d.runs})')
     p.add_argument('--tolerance', type=_tolerance, default=d.tolerance, metavar='SPEC',
                    help="uniform spreads in percent, e.g. 'gain=10,freq=5,damping=30,"
                         "friction=50,bias=50' (keys left out keep these defaults; 'none': "
                         'the nominal drive)')
-    p.add_argument('--seed', type=_count('--seed', 0), default=d.seed, metavar='S',
+    p.add_argument('--seed', type=integer('--seed', 0), default=d.seed, metavar='S',
                    help=f'seed of the population (default {d.seed})')
-    p.add_argument('--chunk', type=_count('--chunk', 1), default=d.chunk_drives, metavar='N',
+    p.add_argument('--chunk', type=integer('--chunk', 1), default=d.chunk_drives, metavar='N',
                    help=f'drives per task (default {d.chunk_drives}; the results do not '
                         'depend on it)')
     p.add_argument('--json', type=Path, metavar='PATH',

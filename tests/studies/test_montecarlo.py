@@ -82,20 +82,33 @@ def test_one_shared_params_path_is_unchanged_by_the_drive_fields():
         PlantParams(friction_scale=-1.0)
 
 
-@pytest.mark.parametrize('loop, runs', [('section5', 5), ('section6', 1)])
-def test_results_do_not_depend_on_the_chunking(loop, runs):
-    comps = ('linear', 'paper-sim', 'li-paper-sim', 'dob-section5') if loop == 'section5' \
-        else ('linear', 'table2-node5')
-    whole = run_montecarlo(MonteCarloConfig(loop=loop, compensators=comps, runs=runs,
-                                            chunk_drives=runs))
-    split = run_montecarlo(MonteCarloConfig(loop=loop, compensators=comps, runs=runs,
-                                            chunk_drives=2), SerialRunner())
+def test_results_do_not_depend_on_the_chunking():
+    comps = ('linear', 'paper-sim', 'li-paper-sim', 'dob-section5')
+    whole = run_montecarlo(MonteCarloConfig(compensators=comps, runs=4, chunk_drives=4))
+    split = run_montecarlo(MonteCarloConfig(compensators=comps, runs=4, chunk_drives=3),
+                           SerialRunner())
     assert whole['values'] == split['values'] and whole['unstable'] == split['unstable']
     assert whole['summary'] == split['summary']
     lin = whole['summary']['linear']
     assert lin['unstable_fraction'] == 0.0 and 'paired_difference' not in lin
     first = next(iter(lin['metrics'].values()))
     assert first['p5'] <= first['p50'] <= first['p95']
+    assert 'paired_difference' in whole['summary']['paper-sim']
+
+
+@pytest.mark.slow
+def test_section6_runs_give_the_error_rejection_of_each_drive():
+    cfg = MonteCarloConfig(loop='section6', compensators=('linear', 'table2-node5'), runs=1,
+                           settle_s=0.02)
+    out = run_chunk(cfg, (0,))
+    for name in cfg.compensators:
+        assert not out['unstable'][name].any()
+        er = {m: float(out['values'][name][m][0]) for m in cfg.metrics}
+        # a loop rejects low frequencies (ER < 0 dB) and amplifies about its peak (> 0 dB)
+        assert max(er['er_10hz_db'], er['er_30hz_db']) < -20.0 and er['er_peak_db'] > 3.0, er
+    # the NN add-on rejects more at 10 Hz on the same drive (the paper's Table 3 direction)
+    assert out['values']['table2-node5']['er_10hz_db'][0] < \
+        out['values']['linear']['er_10hz_db'][0]
 
 
 def test_an_unstable_drive_is_counted_not_fatal(monkeypatch):
