@@ -137,3 +137,22 @@ def test_compensator_checks_name_the_offender():
     bad = check_compensators('section5', ('table2-node5', 'nosuch'))
     assert len(bad) == 2 and 'table2-node5' in bad[0] and 'nosuch' in bad[1]
     assert check_compensators('section6', ('dob-section6', 'li-table2-node5')) == []
+
+
+def test_a_drive_with_an_unstable_linear_loop_is_unstable_with_every_compensator():
+    from hdd_controller.linear import PidController, PidParams
+    from hdd_studies.montecarlo.runs import linear_spectral_radius
+
+    # drive 220 of seed 2026: its modes put a closed-loop pole just outside the unit circle
+    # (radius 1.001), a divergence too slow to show in 600 samples
+    cfg = MonteCarloConfig(compensators=('linear', 'paper-sim'), runs=221, seed=2026)
+    drive = draw_drive('section5', cfg.tolerance, cfg.seed, 220)
+    ts = 1e-4
+    assert linear_spectral_radius(drive.plant_params('section5', PlantParams(ts_s=ts)),
+                                  PidController(PidParams(ts_s=ts)), ts) >= 1.0
+    assert linear_spectral_radius(PlantParams(ts_s=ts), PidController(PidParams(ts_s=ts)),
+                                  ts) < 1.0
+    out = run_chunk(cfg, (219, 220))
+    for name in cfg.compensators:
+        assert out['unstable'][name].tolist() == [False, True]
+        assert math.isnan(out['values'][name]['overshoot'][1])

@@ -120,10 +120,20 @@ class DaskRunner:
             self.client.cancel(futures)
 
 
+def _has_bokeh() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec('bokeh') is not None
+
+
 def _dashboard(client) -> str | None:
+    """The dashboard's address, if it runs: Dask serves its pages only where ``bokeh`` is
+    installed (on the scheduler's host), though it names a link either way."""
     try:
+        if not client.run_on_scheduler(_has_bokeh):
+            return None
         link = client.dashboard_link
-    except Exception:  # noqa: BLE001 - no dashboard (bokeh absent, or disabled)
+    except Exception:  # noqa: BLE001 - no dashboard (disabled, or the scheduler refuses run)
         return None
     return link or None
 

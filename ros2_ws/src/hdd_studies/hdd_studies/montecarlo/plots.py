@@ -35,6 +35,11 @@ def _box(ax, data: list[np.ndarray], names: list[str]) -> None:
     ax.set_xticks(range(1, len(keep) + 1), [n for _, n in keep], rotation=35, ha='right',
                   fontsize=8)
     ax.grid(True, axis='y', alpha=0.3)
+    finite = np.concatenate([d for d, _ in keep]) if keep else np.array([])
+    if finite.size:  # a rare far outlier (a drive that barely settles) would flatten the boxes
+        lo, hi = np.percentile(finite, (0.5, 99.5))
+        pad = 0.1 * (hi - lo) if hi > lo else max(abs(hi), 1e-12) * 0.1
+        ax.set_ylim(lo - pad, hi + pad)
 
 
 def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
@@ -64,7 +69,8 @@ def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
                                  fontsize=10)
             axes[0, 1].set_ylabel(unit)
         fig.suptitle(f'{cfg["loop"]}: {cfg["runs"]} drives, tolerance '
-                     f'{cfg["tolerance_spec"]}, seed {cfg["seed"]} (whiskers 5-95 %)',
+                     f'{cfg["tolerance_spec"]}, seed {cfg["seed"]} '
+                     '(whiskers 5-95 %, axis 0.5-99.5 %)',
                      fontsize=9)
         fig.tight_layout()
         paths.append(save_figure(fig, out / f'montecarlo_{cfg["loop"]}_{metric}.png'))

@@ -17,7 +17,8 @@ one, from drive to drive).
 Every drive meets every compensator (rows drive-major), so differences between compensators
 are paired. A run whose input or output stops being finite, or whose input exceeds
 :data:`DIVERGED_V`, is *unstable*: its input is held at 0 from then on (the other runs of the
-batch are untouched) and its metrics are not counted. No ROS imports.
+batch are untouched) and its metrics are not counted. So are the runs of a drive whose
+linear loop is unstable (:func:`linear_spectral_radius`). No ROS imports.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from hdd_studies.montecarlo.drives import draw_drives
 from hdd_studies.montecarlo.tolerance import Tolerance
 
 __all__ = ['DEFAULT_COMPENSATORS', 'DIVERGED_V', 'LOOP_TS_S', 'METRICS', 'PEAK_POINTS',
-           'MonteCarloConfig', 'check_compensators', 'peak_frequencies', 'run_chunk']
+           'MonteCarloConfig', 'check_compensators', 'linear_spectral_radius',
+           'peak_frequencies', 'run_chunk']
 
 LOOP_TS_S = {'section5': 1e-4, 'section6': 1.0 / 33000.0}
 
@@ -238,7 +240,9 @@ def _section5(cfg: MonteCarloConfig, indices) -> tuple[dict, np.ndarray]:
                         u_add_v=u_add)
     t = np.arange(n_steps) * ts
     vals = {m: np.full(n, math.nan) for m in METRICS['section5']}
-    unstable = plant.diverged | ~np.all(np.isfinite(out['head']), axis=1)
+    unstable = plant.diverged | ~np.all(np.isfinite(out['head']), axis=1) | _linearly_unstable(
+        [d.plant_params('section5', PlantParams(ts_s=ts)) for d in drives],
+        PidController(PidParams(ts_s=ts)), ts, len(names))
     for i in range(n):
         if unstable[i]:
             continue
@@ -264,6 +268,26 @@ def peak_frequencies(params, controller, ts_s: float) -> np.ndarray:
     fz = np.linspace(f[max(i - 1, 0)], f[min(i + 1, f.size - 1)], 401)
     f0 = float(fz[int(np.argmax(s_mag(fz)))])
     return np.geomspace(f0 / 1.01, f0 * 1.01, PEAK_POINTS)
+
+
+def linear_spectral_radius(params, controller, ts_s: float) -> float:
+    """Largest |pole| of a drive's sampled linear loop (its own gain, delay and modes:
+    ``params``, a PlantParams or SpinStandParams; friction and bias off, d = 0): 1 or more,
+    the loop is unstable."""
+    from hdd_plant.spinstand import zoh_model
+    from hdd_studies.spinstand.measure import closed_loop_poles
+
+    model = zoh_model(params.gain_um_s2_per_v, params.sections(),
+                      getattr(params, 'delay_s', 0.0), ts_s)
+    return float(np.max(np.abs(closed_loop_poles(model, controller))))
+
+
+def _linearly_unstable(params: list, controller, ts_s: float, n_names: int) -> np.ndarray:
+    """Rows (drive-major, ``n_names`` per drive) of the drives whose linear loop is unstable:
+    unstable with every compensator. Such a drive may diverge too slowly to show within the
+    record, and at a resonance, where the add-ons leave the loop as it is."""
+    return np.repeat([linear_spectral_radius(p, controller, ts_s) >= 1.0 for p in params],
+                     n_names)
 
 
 def _section6(cfg: MonteCarloConfig, indices) -> tuple[dict, np.ndarray]:
@@ -320,8 +344,12 @@ def _section6(cfg: MonteCarloConfig, indices) -> tuple[dict, np.ndarray]:
         return er.reshape(-1, m), bad.reshape(-1, m).any(axis=1)
 
     peaks = {d.index: peak_frequencies(base(d), ctrl0, ts) for d in drives}
+    lin_bad = _linearly_unstable([base(d) for d in drives], ctrl0, ts, len(names))
     low, bad_low = batch(lambda d: (10.0, 30.0), n_long)
     pk, bad_pk = batch(lambda d: peaks[d.index], n_short)
+    bad = bad_low | bad_pk | lin_bad
     vals = {'er_10hz_db': low[:, 0], 'er_30hz_db': low[:, 1],
             'er_peak_db': np.max(pk, axis=1)}
-    return vals, bad_low | bad_pk
+    for v in vals.values():
+        v[bad] = math.nan
+    return vals, bad
