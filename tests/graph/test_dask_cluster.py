@@ -73,9 +73,24 @@ def _end(procs: list[subprocess.Popen]) -> None:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=20)
-    for p in procs:
-        with pytest.raises(ProcessLookupError):
-            os.killpg(p.pid, 0)  # nothing of its session is left
+    for p in procs:  # nothing of its session is left (a child may take a moment to end)
+        end = time.monotonic() + 20
+        while _group_alive(p.pid):
+            if time.monotonic() > end:
+                left = subprocess.run(['ps', '-o', 'pid,args', '-g', str(p.pid)],
+                                      capture_output=True, text=True).stdout
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                raise AssertionError(f'processes of {p.args[:3]} left behind:\n{left}')
+            time.sleep(0.05)
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def _worker(address: str, name: str, host: str | None = None) -> list[str]:
