@@ -24,7 +24,11 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
   (both loops, the Section 6 loop under every reading, all configurations, sweeps, spectra,
   step averages, describing-function runs; figures excluded), once, after the loop figures
-  (``--no-spinstand`` skips it).
+  (``--no-spinstand`` skips it);
+* ``montecarlo_runs_per_s``: drive x compensator runs per second of the Monte Carlo study
+  (Section 5, 600-sample steps, the default compensators, :mod:`hdd_studies.montecarlo`) on
+  embedded Dask clusters of 1 and 2 workers, and ``montecarlo_speedup`` between them
+  (``--montecarlo-only`` runs just these).
 
 Every loop figure is the median over ``--repeats`` runs. Targets (2-core machine):
 graph_step_us at most 1.5 x pingpong_rtt_us, at least 3000 samples/s for the graph, at least

@@ -27,6 +27,7 @@ from hdd_studies.bench.figures import (
     graph_step,
     inprocess_step,
     map_section5,
+    montecarlo_runs,
     spinstand_study,
 )
 from hdd_studies.bench.soak import SOAK_RSS_TARGET_MB, soak
@@ -56,6 +57,9 @@ def build_parser(doc: str) -> OneLineParser:
                    help='discovery across the namespaces (default subnet: multicast)')
     p.add_argument('--design-only', action='store_true',
                    help='only the design-tool figures (map_section5_s, batched Peng)')
+    p.add_argument('--montecarlo-only', action='store_true',
+                   help='only montecarlo_runs_per_s (Section 5 Monte Carlo study on embedded '
+                        'Dask clusters of 1 and 2 workers)')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     return p
@@ -81,6 +85,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.hosts == 'netns' and args.soak is not None:
         p.error('--hosts netns: not with --soak')
     install_sigterm_handler()
+    if args.montecarlo_only:
+        return _emit(montecarlo_runs(), args.json)
     if args.design_only:
         out = {'map_section5_s': map_section5(), **batched_peng()}
         out['targets'] = {f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s':
@@ -156,6 +162,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
                 f'{k} {v[-1]:.1f}' for k, v in runs.items() if v), flush=True)
         study_s = None if args.no_spinstand else spinstand_study()
         design = {'map_section5_s': map_section5(), **batched_peng()}
+        mc = montecarlo_runs()
     med = {k: statistics.median(v) for k, v in runs.items() if v}
     out = dict(med)
     out['graph_samples_per_s'] = 1e6 / med['graph_step_us']
@@ -179,6 +186,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
         out['targets'][f'spin-stand study < {SPINSTAND_TARGET_S:g} s'] = (
             study_s < SPINSTAND_TARGET_S)
     out.update(design)
+    out.update(mc)
     out['targets'][f'map_section5_s < {MAP_SECTION5_TARGET_S:g} s'] = (
         design['map_section5_s'] < MAP_SECTION5_TARGET_S)
     out['runs'] = runs

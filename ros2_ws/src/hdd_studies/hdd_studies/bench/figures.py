@@ -11,9 +11,9 @@ from hdd_bringup.scenario_run import run_scenario
 from hdd_common.scenario import StepScenario
 from hdd_studies.section5.loop import simulate
 
-__all__ = ['INPROCESS_SPS_TARGET', 'MAP_SECTION5_TARGET_S', 'RATIO_TARGET', 'SPINSTAND_TARGET_S',
-           'SPS_TARGET', 'batched_peng', 'graph_step', 'inprocess_step', 'map_section5',
-           'spinstand_study']
+__all__ = ['INPROCESS_SPS_TARGET', 'MAP_SECTION5_TARGET_S', 'MONTECARLO_DRIVES', 'RATIO_TARGET',
+           'SPINSTAND_TARGET_S', 'SPS_TARGET', 'batched_peng', 'graph_step', 'inprocess_step',
+           'map_section5', 'montecarlo_runs', 'spinstand_study']
 
 RATIO_TARGET = 1.5
 SPS_TARGET = 3000.0
@@ -35,12 +35,16 @@ def inprocess_step(scenario: StepScenario) -> float:
 
 
 def spinstand_study() -> float:
-    """Wall time of the default spin-stand study (no figures), s."""
+    """Wall time of the default spin-stand study (no figures) on an embedded Dask cluster of
+    this machine, as ``scripts/spinstand.py`` runs it (the cluster's start and stop left out), s.
+    """
+    from hdd_studies.cluster import study_cluster
     from hdd_studies.spinstand.study import StudyConfig, run_study
 
-    t0 = time.perf_counter()
-    run_study(StudyConfig(), None)
-    return time.perf_counter() - t0
+    with study_cluster(quiet=True) as runner:
+        t0 = time.perf_counter()
+        run_study(StudyConfig(), None, runner)
+        return time.perf_counter() - t0
 
 
 def map_section5(grid: int = 40) -> float:
@@ -80,3 +84,36 @@ def batched_peng(n_runs: int = 1600, n_steps: int = 600) -> dict:
     scalar = few * n_steps / (time.perf_counter() - t0)
     return {'batched_peng_run_samples_per_s': batched,
             'scalar_peng_run_samples_per_s': scalar}
+
+
+MONTECARLO_DRIVES = 64
+"""Drives of the benchmark's Monte Carlo study (x 7 default compensators: 448 runs)."""
+
+
+def montecarlo_runs(workers: tuple[int, ...] = (1, 2), drives: int = MONTECARLO_DRIVES) -> dict:
+    """Runs per second of the Monte Carlo study (Section 5, 600-sample steps, the default
+    compensators, 8 drives a task) on an embedded Dask cluster of each size in ``workers``.
+
+    Each cluster first runs one task (the workers' imports), untimed; the figure is drive x
+    compensator runs over the wall time of the study, from submission to the last result.
+
+    Returns
+    -------
+    dict
+        ``montecarlo_runs_per_s``: {str(workers): runs/s}; ``montecarlo_speedup``: the
+        largest cluster's figure over the smallest's; ``montecarlo_runs``: runs per study.
+    """
+    from hdd_studies.cluster import study_cluster
+    from hdd_studies.montecarlo.runs import MonteCarloConfig
+    from hdd_studies.montecarlo.study import run_montecarlo
+
+    cfg = MonteCarloConfig(loop='section5', runs=drives, n_steps=600)
+    warm = MonteCarloConfig(loop='section5', runs=1, n_steps=600)
+    per_s = {}
+    for n in workers:
+        with study_cluster(workers=n, quiet=True) as runner:
+            run_montecarlo(warm, runner)
+            per_s[str(n)] = run_montecarlo(cfg, runner)['runs_per_s']
+    lo, hi = per_s[str(min(workers))], per_s[str(max(workers))]
+    return {'montecarlo_runs_per_s': per_s, 'montecarlo_speedup': hi / lo,
+            'montecarlo_runs': drives * len(cfg.compensators)}
