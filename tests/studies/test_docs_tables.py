@@ -62,7 +62,7 @@ def test_the_results_sections_are_rendered():
     for b in _all_blocks():
         by_file.setdefault(b.file, []).append(b.name)
     for f, n in {'README.md': 4, 'docs/reproduction.md': 2, 'docs/spinstand.md': 9,
-                 'docs/certificate.md': 3}.items():
+                 'docs/certificate.md': 3, 'docs/robustness.md': 2}.items():
         assert len(by_file.get(f, [])) >= n, (f, by_file.get(f))
     used = {n for names in by_file.values() for n in names}
     assert used == set(dt.TABLES), set(dt.TABLES) ^ used

@@ -26,7 +26,13 @@ re-renders both in place. Front end: ``scripts/docs_tables.py [--check] [--write
 
 from __future__ import annotations
 
-from hdd_studies.docs_tables import certificate, readme, section5, spinstand  # noqa: F401
+from hdd_studies.docs_tables import (  # noqa: F401
+    certificate,
+    montecarlo,
+    readme,
+    section5,
+    spinstand,
+)
 from hdd_studies.docs_tables.blocks import (
     BEGIN,
     END,

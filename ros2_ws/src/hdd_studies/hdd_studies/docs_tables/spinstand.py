@@ -371,7 +371,7 @@ def _spinstand_runtime(results: Sequence[Result]) -> str:
                      str(len(cfg['readings'])), 'yes' if cfg['sensitivity'] else 'no',
                      _f(d['runtime_s']), parts])
     return _block(_table(['command', 'loops', 'readings', 'sensitivity runs', 'wall time (s)',
-                          'per part (s; the Section 5 loop runs in a second process)'], rows),
+                          'per part (s; the Section 5 loop runs beside Section 6)'], rows),
                   results)
 
 
