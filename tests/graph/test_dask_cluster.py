@@ -1,6 +1,6 @@
 """Studies on a real Dask cluster: ``dask scheduler`` and ``dask worker`` as OS processes of
 their own (as root each in a network namespace of the netns harness, on 198.18.0.0/24; on
-loopback otherwise), the embedded cluster of the scripts, and a worker SIGKILLed mid-study.
+loopback otherwise), a worker SIGKILLed mid-study, and the embedded cluster of the scripts.
 
 Every result is compared with the same study run here, in order (:class:`SerialRunner`): bit
 for bit (JSON floats round-trip exactly). Every process started is stopped, and checked gone.
@@ -13,7 +13,6 @@ import json
 import os
 import signal
 import subprocess
-import threading
 import time
 from pathlib import Path
 
@@ -21,11 +20,11 @@ import pytest
 from helpers import PY, REPO, script_command
 
 from hdd_bringup import netns
-from hdd_studies.cluster import DaskRunner
 from hdd_studies.montecarlo.runs import MonteCarloConfig
 from hdd_studies.montecarlo.study import run_montecarlo
 
 DASK = str(Path(PY).with_name('dask'))
+CLIENT = REPO / 'tests' / 'helpers' / 'dask_client.py'
 COMPENSATORS = ('linear', 'paper-sim', 'dob-section5')
 STUDY = MonteCarloConfig(compensators=COMPENSATORS, runs=4, chunk_drives=1, seed=11)
 PORT = 8786
@@ -101,8 +100,11 @@ def _worker(address: str, name: str, host: str | None = None) -> list[str]:
 
 @pytest.mark.graph
 @pytest.mark.slow
-def test_a_study_through_separate_scheduler_and_workers_equals_the_local_run(
+def test_studies_through_separate_scheduler_and_workers_equal_the_local_run(
         tmp_path, local_result):
+    """A scheduler and two workers as OS processes (as root each in a network namespace, the
+    clients in a fourth). First ``montecarlo.py --scheduler``; then a client that SIGKILLs
+    worker w1 while it holds a task of the study: a retry on w2, the same bits."""
     use_netns = netns.unavailable() is None
     out = tmp_path / 'mc.json'
     study = script_command('montecarlo.py', '--compensators', ','.join(COMPENSATORS),
@@ -117,19 +119,17 @@ def test_a_study_through_separate_scheduler_and_workers_equals_the_local_run(
         try:
             if net is not None:
                 host = {h: net.address(h) for h in ('sched', 'w1', 'w2')}
-                address = f'tcp://{host["sched"]}:{PORT}'
                 sched_argv = [DASK, 'scheduler', '--host', host['sched'], '--port', str(PORT),
                               '--no-dashboard']
             else:
-                host = {'w1': '127.0.0.1', 'w2': '127.0.0.1'}
-                sfile = tmp_path / 'scheduler.json'
+                host = {h: '127.0.0.1' for h in ('sched', 'w1', 'w2')}
                 sched_argv = [DASK, 'scheduler', '--host', '127.0.0.1', '--port', '0',
-                              '--no-dashboard', '--scheduler-file', str(sfile)]
+                              '--no-dashboard']
             slog = tmp_path / 'scheduler.log'
             procs.append(_spawn(wrap('sched', sched_argv), slog))
-            text = _wait_for(slog, 'Scheduler at:', procs[0])
-            if net is None:
-                address = text.split('Scheduler at:', 1)[1].split()[0]
+            address = _wait_for(slog, 'Scheduler at:', procs[0]).split(
+                'Scheduler at:', 1)[1].split()[0]
+            assert address.startswith(f'tcp://{host["sched"]}:')
             for w in ('w1', 'w2'):
                 procs.append(_spawn(wrap(w, _worker(address, w, host[w])),
                                     tmp_path / f'{w}.log'))
@@ -141,62 +141,21 @@ def test_a_study_through_separate_scheduler_and_workers_equals_the_local_run(
             res = json.loads(out.read_text())
             _same_result(res, local_result)
             assert res['workers'] == 2
-            if net is not None:  # the study really crossed the emulated network
-                assert address.startswith('tcp://198.18.')
+            # the same study again, w1 SIGKILLed while it holds one of its tasks
+            killed = tmp_path / 'killed.json'
+            r = subprocess.run(wrap('client', [PY, str(CLIENT), address, 'w1',
+                                               str(procs[1].pid), str(killed), str(STUDY.runs),
+                                               str(STUDY.seed), ','.join(COMPENSATORS)]),
+                               cwd=REPO, capture_output=True, text=True, timeout=300)
+            assert r.returncode == 0, r.stderr
+            assert procs[1].wait(timeout=20) == -signal.SIGKILL
+            res = json.loads(killed.read_text())
+            assert res['killed_holding'] and res['workers_left'] == ['w2']
+            _same_result(res, local_result)
         finally:
             _end(procs)
     if net is not None:
         assert net.leftovers() == []
-
-
-@pytest.mark.graph
-def test_a_worker_killed_mid_study_costs_a_retry_not_the_study(tmp_path, local_result):
-    from distributed import Client
-
-    sfile = tmp_path / 'scheduler.json'
-    procs = [_spawn([DASK, 'scheduler', '--host', '127.0.0.1', '--port', '0',
-                     '--no-dashboard', '--scheduler-file', str(sfile)],
-                    tmp_path / 'scheduler.log')]
-    try:
-        text = _wait_for(tmp_path / 'scheduler.log', 'Scheduler at:', procs[0])
-        address = text.split('Scheduler at:', 1)[1].split()[0]
-        for w in ('w1', 'w2'):
-            procs.append(_spawn(_worker(address, w), tmp_path / f'{w}.log'))
-        with Client(address, timeout=30, set_as_default=False) as client:
-            client.wait_for_workers(2, timeout=90)
-            runner = DaskRunner(client, address)
-            box: dict = {}
-
-            def study():
-                try:
-                    box['res'] = run_montecarlo(STUDY, runner)
-                except BaseException as exc:  # noqa: BLE001 - reported below
-                    box['exc'] = exc
-
-            th = threading.Thread(target=study)
-            th.start()
-            # SIGKILL w1 while it has a task of the study
-            names = {}
-            end = time.monotonic() + 120
-            while True:
-                assert th.is_alive(), f'the study ended before a worker was killed: {box}'
-                assert time.monotonic() < end, 'w1 never got a task'
-                names = {a: i['name'] for a, i in client.scheduler_info()['workers'].items()}
-                busy = [k for a, ks in client.processing().items() if names.get(a) == 'w1'
-                        for k in ks if str(k).startswith('montecarlo-section5')]
-                if busy:
-                    break
-                time.sleep(0.01)
-            os.kill(procs[1].pid, signal.SIGKILL)
-            assert procs[1].wait(timeout=20) == -signal.SIGKILL
-            th.join(timeout=300)
-            assert not th.is_alive()
-            assert 'exc' not in box, box.get('exc')
-            _same_result(json.loads(json.dumps(box['res'])), local_result)
-            left = [i['name'] for i in client.scheduler_info()['workers'].values()]
-            assert left == ['w2']
-    finally:
-        _end(procs)
 
 
 @pytest.mark.graph
