@@ -135,3 +135,19 @@ def clean_env(ros_domain):
     env = dict(os.environ)
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
+
+
+@pytest.fixture
+def composed_graph(ros_domain, tmp_path):
+    """Runs one scenario with plant, controller and NN as nodes of one process
+    (``run_scenario(scenario, compose=True, **kw)``, :mod:`hdd_bringup.compose`) on the test's
+    domain, its logs under ``tmp_path / 'composed'``; returns the
+    :class:`~hdd_bringup.scenario_run.GraphRun`. Every process is stopped at the end of the
+    run, whatever happened."""
+    from hdd_bringup.scenario_run import run_scenario
+
+    def run(scenario, **kw):
+        kw.setdefault('domain_id', ros_domain)
+        kw.setdefault('log_dir', tmp_path / 'composed')
+        return run_scenario(scenario, compose=True, **kw)
+    return run

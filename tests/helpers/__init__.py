@@ -63,6 +63,22 @@ def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
         time.sleep(0.02)
 
 
+def domain_processes(domain: int) -> list[int]:
+    """Pids of the live processes on ROS domain ``domain`` (from their environment)."""
+    pids = []
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            env = (d / 'environ').read_bytes().split(b'\0')
+            state = (d / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except OSError:
+            continue
+        if f'ROS_DOMAIN_ID={domain}'.encode() in env and state != 'Z':
+            pids.append(int(d.name))
+    return pids
+
+
 @contextlib.contextmanager
 def private_domain() -> Iterator[int]:
     """Reserve a unique ROS domain id and export it, localhost discovery only (replay's own
