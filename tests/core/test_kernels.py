@@ -198,3 +198,36 @@ def test_a_process_forked_after_a_parallel_kernel_runs_kernels():
     _, status = os.waitpid(pid, 0)
     assert status == 0
     assert np.frombuffer(got).reshape(ref.shape).tolist() == ref.tolist()
+
+
+@needs_numba
+def test_a_population_of_drives_is_each_drive_s_scalar_run(monkeypatch):
+    """Per-run PlantParams (gain, bias and friction levels, mode scales): every run of the
+    compiled batch is its drive's VcmPlant, PID and RBF stepped one sample at a time."""
+    from hdd_controller.batch import BatchPid
+    from hdd_controller.linear import PidController, PidParams
+    from hdd_nn.rbf import RbfCompensator
+    from hdd_plant.batch import BatchVcmPlant
+    from hdd_plant.model import PlantParams, VcmPlant
+
+    drives = [PlantParams(), PlantParams(gain_um_s2_per_v=2.2e8, bias_scale=1.3,
+                                         friction_scale=0.7),
+              PlantParams(friction_scale=1.5, mode_frequency_scales=(1.05,) * 5,
+                          mode_damping_scales=(0.9,) * 5)]
+    n_steps = 300
+    demand = np.zeros((3, n_steps))
+    demand[:, 10:] = 1.0
+    cfg = resolve_config('paper-sim')
+    out = run_batch(BatchVcmPlant(drives), BatchPid(PidController(PidParams()), 3),
+                    BatchRbf([cfg] * 3), demand, record=('y', 'u_nn'), engine='compiled')
+    for i, p in enumerate(drives):
+        plant, ctrl, nn = VcmPlant(p), PidController(PidParams()), RbfCompensator(cfg)
+        ys, unls = [], []
+        for k in range(n_steps):
+            y = plant.y_um
+            u_nl, _ = nn.update(y, demand[i, k])
+            plant.step(ctrl.update(y, demand[i, k]) + u_nl)
+            ys.append(y)
+            unls.append(u_nl)
+        np.testing.assert_array_equal(out['y'][i], ys, err_msg=f'drive {i}')
+        np.testing.assert_array_equal(out['u_nn'][i], unls, err_msg=f'drive {i}')

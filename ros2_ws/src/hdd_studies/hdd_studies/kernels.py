@@ -79,31 +79,23 @@ class _Plant:
 _NO_SEQ = np.zeros((1, 1))
 
 
-def _peng_plant(params_list, mats_of, n_runs: int) -> _Plant:
-    """Kernel arguments of Peng plants of one structure (``params_list``: one PlantParams,
-    or one per run)."""
-    from hdd_plant.model import GAIN_UM_S2_PER_V
-    from hdd_plant.peng import peng_law
-
-    p0 = params_list[0]
-    for p in params_list[1:]:
+def _peng_plant(run_params, mats: np.ndarray, mat_idx: np.ndarray) -> _Plant:
+    """Kernel arguments of Peng plants that share ts_s, substeps and the disturbance switch
+    (``run_params``: one PlantParams per run, each with its own gain, bias and friction
+    levels; ``mats[mat_idx[i]]``: run i's G_r matrix)."""
+    p0 = run_params[0]
+    for p in run_params[1:]:
         for name in ('ts_s', 'substeps', 'disturbance'):
             if getattr(p, name) != getattr(p0, name):
                 raise TypeError(f'runs of several {name} in one batch have no kernel')
-    law = peng_law(p0.disturbance)
-    laws = np.tile(law_row(law, GAIN_UM_S2_PER_V), (n_runs, 1))
+    rows: dict = {}
+    laws = np.stack([rows.setdefault(p, law_row(p.law(), p.gain_um_s2_per_v))
+                     for p in run_params])
+    law = p0.law()
     n = int(p0.substeps)
     ts = float(p0.ts_s)
-    mat = mats_of(p0)
-    return _Plant(PENG, n, ts / n, ts, 0, 0.0, 0, 0.0, 0.0, mat.shape[0] - 1, mat[None],
-                  np.zeros(n_runs, dtype=np.int64), laws, law.bias, law.friction,
-                  _NO_SEQ, _NO_SEQ, _NO_SEQ)
-
-
-def _flex_of(params) -> np.ndarray:
-    from hdd_plant.flex import FlexDiscretisation
-
-    return FlexDiscretisation(float(params.ts_s), int(params.substeps)).matrix
+    return _Plant(PENG, n, ts / n, ts, 0, 0.0, 0, 0.0, 0.0, mats.shape[1] - 1, mats, mat_idx,
+                  laws, law.bias, law.friction, _NO_SEQ, _NO_SEQ, _NO_SEQ)
 
 
 def _plant_of_scalar(plant, n_steps: int) -> _Plant:
@@ -111,7 +103,7 @@ def _plant_of_scalar(plant, n_steps: int) -> _Plant:
     from hdd_plant.spinstand import SpinStandPlant
 
     if type(plant) is VcmPlant:
-        return _peng_plant([plant.params], lambda p: plant._mat, 1)
+        return _peng_plant([plant.params], plant._mat[None], np.zeros(1, dtype=np.int64))
     if type(plant) is SpinStandPlant:
         from hdd_plant.spinstand import SpinDisk
 
@@ -130,17 +122,22 @@ def _plant_of_batch(plant) -> _Plant:
     from hdd_plant.kernels import LAW_FIELDS
 
     if isinstance(plant, BatchVcmPlant) and type(plant).step is BatchVcmPlant.step:
-        params = plant.params
-        plist = list(params) if isinstance(params, (list, tuple)) else [params]
-        return _peng_plant(plist, _flex_of, plant.n_runs)
+        # One G_r matrix per distinct drive: its scratch scalar plant's (the batch's own).
+        mats = np.stack([sc._mat for sc in plant._scalars])
+        return _peng_plant(plant.run_params, mats, np.asarray(plant._drive, dtype=np.int64))
     if type(plant) is BatchSpinStand:
         law = plant._law
         n = plant.n_runs
         kg = np.zeros(n) + plant._kg
         cols = [kg] + [np.zeros(n) + getattr(law, f) for f in LAW_FIELDS[1:]]
-        mat = np.ascontiguousarray(plant._mat_t.T)
+        if getattr(plant, '_mats_t', None) is not None:  # one G_r per run (rowwise)
+            mats = np.ascontiguousarray(plant._mats_t.transpose(0, 2, 1))
+            idx = np.arange(n, dtype=np.int64)
+        else:
+            mats = np.ascontiguousarray(plant._mat_t.T)[None]
+            idx = np.zeros(n, dtype=np.int64)
         return _Plant(SPIN, 0, 0.0, plant.ts_s, plant._n1, plant._h1, plant._n2, plant._h2,
-                      plant._delay, plant._nx, mat[None], np.zeros(n, dtype=np.int64),
+                      plant._delay, plant._nx, mats, idx,
                       np.stack(cols, axis=1), law.bias, law.friction,
                       plant._rro, plant._wind, plant._noise)
     raise TypeError(f'no compiled kernel for the batched plant {type(plant).__name__}')

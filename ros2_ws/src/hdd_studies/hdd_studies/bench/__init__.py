@@ -32,7 +32,11 @@ Measures, in one run and interleaved (so a change of machine load hits all of th
 * ``spinstand_study_s``: wall time of the full spin-stand study of ``scripts/spinstand.py``
   (both loops, the Section 6 loop under every reading, all configurations, sweeps, spectra,
   step averages, describing-function runs; figures excluded), once, after the loop figures
-  (``--no-spinstand`` skips it).
+  (``--no-spinstand`` skips it);
+* ``montecarlo_runs_per_s``: drive x compensator runs per second of the Monte Carlo study
+  (Section 5, 600-sample steps, the default compensators, :mod:`hdd_studies.montecarlo`) on
+  embedded Dask clusters of 1 and 2 workers, and ``montecarlo_speedup`` between them
+  (``--montecarlo-only`` runs just these).
 
 The studies' loops run on the default engine (:mod:`hdd_studies.engine`: the compiled numba
 kernels where numba is installed) and, in the same run, on the Python engine:

@@ -36,6 +36,7 @@ from hdd_studies.bench.figures import (
     graph_step,
     inprocess_step,
     map_section5,
+    montecarlo_runs,
     recorded_graph_step,
     spinstand_study,
 )
@@ -68,6 +69,9 @@ def build_parser(doc: str) -> OneLineParser:
     p.add_argument('--design-only', action='store_true',
                    help='only the design-tool and batched-engine figures (map_section5_s, '
                         'batched Peng, the batched closed loop, compile_s) on both engines')
+    p.add_argument('--montecarlo-only', action='store_true',
+                   help='only montecarlo_runs_per_s (Section 5 Monte Carlo study on embedded '
+                        'Dask clusters of 1 and 2 workers)')
     p.add_argument('--role', help=argparse.SUPPRESS)
     p.add_argument('--n', type=int, default=10000, help=argparse.SUPPRESS)
     return p
@@ -93,6 +97,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.hosts == 'netns' and args.soak is not None:
         p.error('--hosts netns: not with --soak')
     install_sigterm_handler()
+    if args.montecarlo_only:
+        return _emit(montecarlo_runs(), args.json)
     if args.design_only:
         out = _design()
         out['targets'] = _design_targets(out)
@@ -212,6 +218,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
             'spinstand_study_s': spinstand_study(),
             'spinstand_study_python_s': spinstand_study('python')}
         design = _design()
+        mc = montecarlo_runs()
     med = {k: statistics.median(v) for k, v in runs.items() if v}
     out = dict(med)
     out['graph_samples_per_s'] = 1e6 / med['graph_step_us']
@@ -251,6 +258,7 @@ def _bench(args, scenario, runs, ignored, net) -> int:
             out['targets'][f'spin-stand study (compiled) < {COMPILED_SPINSTAND_TARGET_S:g} s'] \
                 = study_s < COMPILED_SPINSTAND_TARGET_S
     out.update(design)
+    out.update(mc)
     out['targets'].update(_design_targets(design))
     out['runs'] = runs
     out['ignored_messages'] = ignored
