@@ -59,7 +59,10 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error('--scheduler and --workers apply to --inprocess (the graph runs its nodes)')
     if args.bags is not None and args.bags.exists():
         p.error(f'--bags: {str(args.bags)!r} exists already; refusing to overwrite it')
-    engine_from_args(p, args)
+    if not args.inprocess and args.engine is not None:
+        p.error('--engine applies to --inprocess (the graph runs its nodes)')
+    if args.inprocess:
+        engine_from_args(p, args)
     t0 = time.perf_counter()
     print('Section 5 study: nominal, uncompensated and NN-compensated steps of 0.1, 0.5, 1 um'
           + (' (in-process)' if args.inprocess else ' through the ROS 2 graph, recorded'),
