@@ -31,10 +31,18 @@ FAST_TIER = os.environ.get('HDD_SERVO_TEST_TIER', '') == 'fast'
 ROOT_FIXTURES = {'netns_ok', 'hosts'}
 
 
+# The longest files first: with one file per xdist worker at a time (make test), a long file
+# collected last would run alone at the end of the run.
+LONG_FILES = ('tests/nodes/test_colcon.py', 'tests/nodes/test_extending.py',
+              'tests/graph/test_pairing.py')
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if ROOT_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.root)
+    rank = {f: i for i, f in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split('::')[0], len(rank)))
 
 
 class ProcessInFastTierError(RuntimeError):
