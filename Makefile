@@ -24,7 +24,7 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py) $(IFAC
 	$(PY) scripts/build_interfaces.py
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
 		$(foreach p,$(PKGS),-e ros2_ws/src/$(p))
-	$(PY) -m hdd_studies.engine
+	$(PY) -m hdd_studies.warm_kernels
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,7 +1,7 @@
 """Several nodes of the graph in one process: the composed graph.
 
 ``python -m hdd_bringup.compose --node plant ARGS --node controller ARGS --node nn ARGS`` runs
-each named node (:data:`hdd_bringup.graph.NODES`) in a thread of its own, each with its own
+each named node (:data:`hdd_bringup.processes.NODES`) in a thread of its own, each with its own
 rclpy context initialised from its own ``ARGS`` (``--ros-args`` with its parameter files,
 ``-p`` overrides and namespace): every node keeps its name, parameters, topics, description,
 DDS participant, run token and pairing, and runs exactly the code it runs as a process of its
@@ -41,6 +41,7 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 
+from hdd_bringup.processes import NODES, ProcessResult
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 
 __all__ = ['STATUS_KEY', 'ComposeError', 'compose_command', 'main', 'member_results',
@@ -60,7 +61,6 @@ class ComposeError(ValueError):
 
 
 def _nodes() -> dict[str, tuple[str, str]]:
-    from hdd_bringup.graph import NODES
     return NODES
 
 
@@ -215,11 +215,10 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
 
 
 def member_results(result, members: Sequence[str]) -> list:
-    """The :class:`~hdd_bringup.graph.ProcessResult` of every node of a composed process
+    """The :class:`~hdd_bringup.processes.ProcessResult` of every node of a composed process
     ``result`` (from its status line; each node's stderr: its own lines, ``NAME: ...`` and
     its logger's; lines of no node go to the first that failed). ``[result]`` itself for a
     plain process, or a composed one that ended without its status line (killed)."""
-    from hdd_bringup.graph import ProcessResult
 
     status = None
     for line in reversed(result.stdout.splitlines()):

@@ -34,20 +34,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from hdd_bringup.processes import die_with, stop_groups
+from hdd_bringup.processes import (  # noqa: F401 - NODES, ProcessResult: re-exported
+    NODES,
+    ProcessResult,
+    die_with,
+    stop_groups,
+)
 from hdd_common.params_yaml import ros_overrides
 
 # Same port scheme as ``domain_coordinator``: holding PORT_BASE + id reserves the id.
 DOMAIN_PORT_BASE = 32768
 DOMAIN_IDS = range(1, 101)
-
-NODES: dict[str, tuple[str, str]] = {
-    'plant': ('hdd_plant', 'plant_node'),
-    'controller': ('hdd_controller', 'controller_node'),
-    'nn': ('hdd_nn', 'nn_node'),
-}
-"""Node name (the key of its parameter file section) -> (package, executable)."""
-
 
 class Placement(Protocol):
     """Where a graph process runs (e.g. :class:`hdd_bringup.netns.NetnsHosts`, one network
@@ -168,34 +165,6 @@ def check_namespace(namespace: str) -> str:
 # --------------------------------------------------------------------------------------------
 # Processes
 # --------------------------------------------------------------------------------------------
-
-@dataclass
-class ProcessResult:
-    """How one process of the graph ended."""
-
-    name: str
-    argv: list[str]
-    returncode: int | None
-    stdout: str
-    stderr: str
-    stopped: bool
-    """True if the orchestrator stopped it (it did not exit by itself)."""
-    helper: bool = False
-    ended_s: float = math.inf
-    """``time.monotonic()`` when the orchestrator saw it gone (inf: never seen running out)."""
-
-    @property
-    def ok(self) -> bool:
-        """Exited 0 by itself (or, for a helper, was stopped at the end)."""
-        if self.stopped:
-            return self.helper
-        return self.returncode == 0
-
-    def tail(self, n: int = 5) -> str:
-        """The last ``n`` lines of stderr (and stdout if stderr is empty)."""
-        text = self.stderr.strip() or self.stdout.strip()
-        return '\n'.join(text.splitlines()[-n:])
-
 
 @dataclass
 class GraphResult:

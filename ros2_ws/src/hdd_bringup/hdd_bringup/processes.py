@@ -1,5 +1,6 @@
-"""The life of a child process of the project: started in a session of its own that dies
-with its parent, and stopped by one escalation (SIGINT, SIGTERM, SIGKILL to its group).
+"""The life of a child process of the project: which nodes a graph starts (:data:`NODES`),
+started in a session of its own that dies with its parent, stopped by one escalation (SIGINT,
+SIGTERM, SIGKILL to its group), and how it ended (:class:`ProcessResult`).
 
 Used by :class:`hdd_bringup.graph.NodeGraph` and by the replay's NN node, so that every
 process the project starts is also stopped the same way (see ``docs/design.md``).
@@ -8,11 +9,20 @@ process the project starts is also stopped the same way (see ``docs/design.md``)
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Protocol
+
+NODES: dict[str, tuple[str, str]] = {
+    'plant': ('hdd_plant', 'plant_node'),
+    'controller': ('hdd_controller', 'controller_node'),
+    'nn': ('hdd_nn', 'nn_node'),
+}
+"""Node name (the key of its parameter file section) -> (package, executable)."""
 
 _PR_SET_PDEATHSIG = 1
 
@@ -73,3 +83,31 @@ def stop_groups(children: Sequence[Child], grace_s: float,
         while alive and time.monotonic() < end:
             time.sleep(0.01)
             alive = [c for c in alive if c.poll() is None]
+
+
+@dataclass
+class ProcessResult:
+    """How one process of the graph ended."""
+
+    name: str
+    argv: list[str]
+    returncode: int | None
+    stdout: str
+    stderr: str
+    stopped: bool
+    """True if the orchestrator stopped it (it did not exit by itself)."""
+    helper: bool = False
+    ended_s: float = math.inf
+    """``time.monotonic()`` when the orchestrator saw it gone (inf: never seen running out)."""
+
+    @property
+    def ok(self) -> bool:
+        """Exited 0 by itself (or, for a helper, was stopped at the end)."""
+        if self.stopped:
+            return self.helper
+        return self.returncode == 0
+
+    def tail(self, n: int = 5) -> str:
+        """The last ``n`` lines of stderr (and stdout if stderr is empty)."""
+        text = self.stderr.strip() or self.stdout.strip()
+        return '\n'.join(text.splitlines()[-n:])

@@ -7,9 +7,9 @@ A caller passes ``engine=`` to :func:`hdd_studies.section5.loop.simulate` or
 scripts' ``--engine`` flag (:func:`add_engine_argument`, :func:`engine_from_args`) sets that
 default, in the environment (:data:`ENV`) so that worker processes inherit it, and says in one
 line which engine runs. Loops whose parts have no kernel run on the Python engine whatever is
-chosen (:mod:`hdd_studies.kernels` lists them). ``python -m hdd_studies.engine`` compiles
-the kernels into their on-disk cache (:func:`warm`; ``make venv`` does, so that no test or
-study process of a new checkout pays the compile time). No ROS imports.
+chosen (:mod:`hdd_studies.kernels` lists them). ``python -m hdd_studies.warm_kernels`` compiles
+the kernels into their on-disk cache (``make venv`` does, so that no test or study process of a
+new checkout pays the compile time). No ROS imports.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import sys
 from hdd_common import jit
 
 __all__ = ['ENGINES', 'ENV', 'add_engine_argument', 'default_engine', 'describe',
-           'engine_from_args', 'resolve', 'set_default', 'warm']
+           'engine_from_args', 'resolve', 'set_default']
 
 ENGINES = ('python', 'compiled')
 """The engines: the Python reference and the numba kernels."""
@@ -92,34 +92,3 @@ def engine_from_args(p: argparse.ArgumentParser, args: argparse.Namespace,
     set_default(engine)
     print(describe(engine), file=sys.stderr if stream is None else stream, flush=True)
     return engine
-
-
-def warm() -> str:
-    """Compile the kernels into the cache by running each loop's kernels once, briefly, as
-    the studies call them (the in-process loop; Section 5 and Section 6 batches with disk
-    disturbances, group-mean weights and progress calls); the one line to print."""
-    if not jit.AVAILABLE:
-        return describe('python')
-    import time
-
-    import numpy as np
-
-    from hdd_common.scenario import StepScenario
-    from hdd_studies.section5.loop import simulate
-    from hdd_studies.spinstand.loops import batched_runs
-
-    t0 = time.perf_counter()
-    simulate(StepScenario(nn='rbf', duration_s=0.003), engine='compiled')
-    os.environ[ENV] = 'compiled'
-    for loop in ('section5', 'section6'):
-        batched_runs(loop, ['rbf', None], [1, 2], np.zeros((2, 20)),
-                     record=('y', 'u_linear', 'weights'), weight_groups=[0, 0],
-                     progress=lambda k, n: None)
-        batched_runs(loop, ['rbf', None], [1, 2], np.zeros((2, 20)), record=('y',))
-    where = jit.CACHE_DIR or 'nowhere (no writable cache directory)'
-    took = time.perf_counter() - t0
-    return f'kernels ready (compiled or loaded) in {took:.1f} s, cached in {where}'
-
-
-if __name__ == '__main__':
-    print(warm())
