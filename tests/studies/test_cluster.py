@@ -54,3 +54,18 @@ def test_a_script_with_an_unreachable_scheduler_exits_1_with_one_line(dead_addre
         p.parse_args(['--workers', '0'])
     assert e.value.code == 2
     assert "--workers must be >= 1, got '0'" in capsys.readouterr().err
+
+
+def test_the_baseline_comparison_takes_the_scheduler_flag_too(dead_address, tmp_path, capsys):
+    from hdd_studies.baselines.cli import build_parser as baselines_parser
+    from hdd_studies.baselines.cli import run as baselines_run
+
+    p = baselines_parser('')
+    args = p.parse_args(['--loop', 'section5', '--quick', '--quiet', '--scheduler',
+                         dead_address, '--out', str(tmp_path / 'out')])
+    with pytest.raises(SystemExit) as e:
+        baselines_run(p, args)
+    assert e.value.code == 1
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.strip()]
+    assert err[-1].startswith('baselines.py: error: cannot reach the Dask scheduler'), err
+    assert not (tmp_path / 'out' / 'baselines_section5.md').exists()

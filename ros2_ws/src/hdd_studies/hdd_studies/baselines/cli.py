@@ -17,6 +17,7 @@ from hdd_common.cli import OneLineParser, check_output_dir, check_output_path
 from hdd_studies.baselines.config import BaselineStudyConfig
 from hdd_studies.baselines.report import json_summary, write_figures, write_report
 from hdd_studies.baselines.study import run_baseline_study
+from hdd_studies.cluster import add_cluster_arguments, cluster_of
 from hdd_studies.design.loops import LOOP_NAMES
 from hdd_studies.engine import add_engine_argument, engine_from_args
 from hdd_studies.spinstand.config import StudyConfig
@@ -48,6 +49,7 @@ def build_parser(doc: str) -> OneLineParser:
                    + ' for the Section 6 sweep')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     add_engine_argument(p)
+    add_cluster_arguments(p)
     return p
 
 
@@ -79,7 +81,8 @@ def run(p: argparse.ArgumentParser, args: argparse.Namespace,
         p.error(f'--out: cannot create {str(args.out)!r}: {exc.strerror}')
     check_output_path(p, '--json', args.json, suffixes=('.json',))
     engine_from_args(p, args)
-    res = run_baseline_study(cfg, Progress(not args.quiet))
+    with cluster_of(args, 'baselines.py', quiet=args.quiet) as runner:
+        res = run_baseline_study(cfg, Progress(not args.quiet), runner)
     figures = write_figures(res, args.out)
     how = 'scripts/baselines.py ' + ' '.join(shlex.quote(a) for a in (
         argv if argv is not None else sys.argv[1:]))

@@ -23,7 +23,7 @@ from hdd_studies.spinstand.measure import (
 from hdd_studies.spinstand.plan import SHORT_WINDOW_S, resonance_band
 from hdd_studies.spinstand.progress import Progress
 
-__all__ = ['EntryRuns', 'er_plan', 'phasor_mag', 'sweep_section6']
+__all__ = ['EntryRuns', 'engine_task', 'er_plan', 'phasor_mag', 'sweep_section6']
 
 
 class EntryRuns:
@@ -56,18 +56,31 @@ class EntryRuns:
             dem[rows] = np.where(k[None, :] >= step[rows][:, None], amp[rows], 0.0)
         return dem
 
-    def run(self, loop: str, n_steps: int, opts: dict, prog: Progress, label: str) -> dict:
-        """``{'y', 'd'}`` of every run (shape (n_runs, n_steps))."""
+    def run(self, loop: str, n_steps: int, opts: dict, prog: Progress, label: str,
+            runner=None) -> dict:
+        """``{'y', 'd'}`` of every run (shape (n_runs, n_steps)): one engine call, here
+        (``runner`` None) or as one task of ``runner`` (:mod:`hdd_studies.cluster`), the same
+        bits either way."""
         ts = LOOPS[loop].ts_s
         dem = self.demand(n_steps, ts)
         units = [e.unit for e in self.entries]
-        prog.start(f'{loop}: {label} ({len(self.seeds)} runs)')
+        kw = {**opts, 'sensor_um_per_unit': units} if loop == 'section6' else dict(opts)
         # add-ons of every kind through the registry (hdd_common.registry.batch_compensators)
-        out = batched_runs(loop, [e.config for e in self.entries], self.seeds, dem,
-                           record=('y',), progress=prog,
-                           **({**opts, 'sensor_um_per_unit': units}
-                              if loop == 'section6' else opts))
-        return {'y': out['y'], 'd': dem}
+        args = (loop, [e.config for e in self.entries], list(self.seeds), dem, kw)
+        prog.start(f'{loop}: {label} ({len(self.seeds)} runs)')
+        if runner is None:
+            y = engine_task(*args, progress=prog)
+        else:
+            y = runner.map(engine_task, [args], label=loop, progress=prog)[0]
+        return {'y': y, 'd': dem}
+
+
+def engine_task(loop: str, configs: list, seeds: list[int], demand: np.ndarray, opts: dict,
+                progress=None) -> np.ndarray:
+    """y (shape (n_runs, n_steps)) of one batched engine call: a pure function of its
+    arguments, so a task of a study's runner."""
+    return batched_runs(loop, configs, seeds, demand, record=('y',), progress=progress,
+                        **opts)['y']
 
 
 def phasor_mag(e: np.ndarray, f: float, ts: float, n_window: int) -> float:
@@ -88,7 +101,7 @@ def er_plan(cfg: StudyConfig, ts: float, loop: str) -> dict:
 
 
 def sweep_section6(ents: list[Entry], er: dict, lin: LinearisedLoop, stand: StudyConfig,
-                   plan: dict, opts: dict, prog: Progress) -> None:
+                   plan: dict, opts: dict, prog: Progress, runner=None) -> None:
     """Short sine runs of the Section 6 sweep into ``er`` (entry -> {f: |E|}): the grid above
     the long window, the dense bands at the linear loop's two largest resonant maxima, then
     the refinement around each entry's own maximum (the project's study's plan)."""
@@ -108,7 +121,7 @@ def sweep_section6(ents: list[Entry], er: dict, lin: LinearisedLoop, stand: Stud
         for i, f, j in points:
             fs, nw, _ = snap_frequency(f, ts, n_short)
             runs.add((i, fs, nw), ents[i], stand.seed + j, f=fs, amp=amp)
-        out = runs.run(lin.loop, n_settle + n_short, opts, prog, label)
+        out = runs.run(lin.loop, n_settle + n_short, opts, prog, label, runner)
         e = out['y'] - out['d']
         for row, (i, fs, nw) in enumerate(runs.tags):
             er[i][fs] = phasor_mag(e[row], fs, ts, nw)

@@ -58,8 +58,12 @@ __all__ = ['LINEAR_KINDS', 'PAPER_TARGETS_DB', 'TARGET_HZ', 'BaselineStudyConfig
            'LinearisedLoop', 'entries', 'row_key', 'run_baseline_study']
 
 
-def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = None) -> dict:
+def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = None,
+                       runner=None) -> dict:
     """Measure every compensator of the loop; the rows, the needed gains and the curves.
+
+    Each batch of runs is one engine call, here (``runner`` None) or a task of ``runner``
+    (:mod:`hdd_studies.cluster`); the results are the same bits either way.
 
     Returns
     -------
@@ -103,7 +107,8 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
                    stand.seed, f=fs, amp=amp)
         scans.append(item)
     n_long = n_settle + n_window
-    out = lr.run(loop, n_long, opts, prog, 'baselines: low frequencies + gain scans')
+    out = lr.run(loop, n_long, opts, prog, 'baselines: low frequencies + gain scans',
+                 runner)
     er: dict[int, dict[float, float]] = {i: {} for i in range(len(ents))}
     scan_pts: dict[int, list] = {}
     pes: dict[int, list] = {i: [] for i in range(len(ents))}
@@ -125,7 +130,7 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
         fft30[i] = 20.0 * math.log10(line_at(f_d, a_d, 30.0)[1])
     curves: dict = {'f_er': {}, 'er_db': {}, 'steps': {}}
     if loop == 'section6':
-        sweep_section6(ents, er, lin, stand, plan, opts, prog)
+        sweep_section6(ents, er, lin, stand, plan, opts, prog, runner)
     # --- Section 5 steps ---------------------------------------------------------------------
     step_rows: dict[int, list] = {}
     if loop == 'section5':
@@ -137,7 +142,7 @@ def run_baseline_study(cfg: BaselineStudyConfig, progress: Progress | None = Non
         n_st = round(cfg.step_duration_s / ts)
         out = sr.run(loop, n_st, {'pivot_scaling': stand.pivot_scaling, 'rro': False,
                                   'windage': False, 'noise': False}, prog,
-                     'baselines: steps (full f_V)')
+                     'baselines: steps (full f_V)', runner)
         t = np.arange(n_st) * ts
         for row, (_, i, a) in enumerate(sr.tags):
             sm = step_metrics(t, out['y'][row], a, k_step * ts)
