@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import domain_processes as _graph_processes
-from helpers import gated_command, peer_command, script_command, wait_for_file
+from helpers import gated_command, peer_command, script_command, wait_for_file, wait_for_log
 
 from hdd_bringup.graph import NODES, GraphError, NodeGraph, node_command
 from hdd_bringup.scenario_run import load_trace, run_scenario, scenario_parameters
@@ -50,17 +50,6 @@ def _start(graph, sc: StepScenario, trace: Path, **kw) -> dict:
     for name in params:
         graph.start_node(name, params_files=[pfile])
     return params
-
-
-def _wait_for_log(graph, name: str, text: str, timeout: float = 120.0) -> None:
-    path = graph.log_dir / f'{name}.err'
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and text in path.read_text(errors='replace'):
-            return
-        assert name in graph.running(), f'{name} ended before logging {text!r}'
-        time.sleep(0.02)
-    raise AssertionError(f'{name} did not log {text!r} within {timeout} s')
 
 
 def _start_gated(graph, names, pfile: Path) -> list[tuple[Path, subprocess.Popen]]:
@@ -129,7 +118,7 @@ def test_missing_controller_is_a_timeout_naming_the_topic(graph, tmp_path):
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('nn', params_files=[pfile])
     plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the NN's
-    _wait_for_log(graph, 'nn', 'waiting for the plant')  # only the controller is missing
+    wait_for_log(graph, 'nn', 'waiting for the plant')  # only the controller is missing
     _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     plant = res.processes['plant']
@@ -144,7 +133,7 @@ def test_missing_controller_is_a_timeout_naming_the_topic(graph, tmp_path):
 def test_peer_dying_mid_run_stops_the_plant(graph, tmp_path, victim, topic):
     sc = StepScenario(nn='paper-sim', duration_s=1000.0)  # far longer than the test
     _start(graph, sc, tmp_path / 't.npz', timeout_s=2.0)
-    _wait_for_log(graph, 'plant', 'step 0')
+    wait_for_log(graph, 'plant', 'step 0')
     time.sleep(0.5)
     os.killpg(graph.pid(victim), signal.SIGKILL)
     res = graph.wait(timeout_s=120, until=['plant'])  # let the plant time out
@@ -181,12 +170,12 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
     graph.start_node('plant', params_files=[pfile])
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
     peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
-    _wait_for_log(graph, 'injector', 'inject: matched the plant')
+    wait_for_log(graph, 'injector', 'inject: matched the plant')
     _open(peers)
-    _wait_for_log(graph, 'plant', 'step 0')
+    wait_for_log(graph, 'plant', 'step 0')
     os.killpg(graph.pid('plant'), signal.SIGSTOP)
     try:
-        _wait_for_log(graph, 'injector', 'inject: ready')
+        wait_for_log(graph, 'injector', 'inject: ready')
     finally:
         os.killpg(graph.pid('plant'), signal.SIGCONT)
     res = graph.wait(timeout_s=300)
@@ -213,7 +202,7 @@ def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_p
     graph.start_node('plant', params_files=[pfile])
     graph.start('rogue', peer_command('rogue', '--value', '5.0'))
     peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
-    _wait_for_log(graph, 'rogue', 'rogue: matched the plant')
+    wait_for_log(graph, 'rogue', 'rogue: matched the plant')
     _open(peers)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
@@ -246,7 +235,7 @@ def test_a_second_graph_joining_mid_run_leaves_the_first_intact(graph, tmp_path)
     plant2 = graph.start('plant2', gated_command(
         node_command(*NODES['plant'], params_files=[pfile]), gate))
     wait_for_file(gate.with_suffix('.imported'), plant2)
-    _wait_for_log(graph, 'plant', 'step 0')
+    wait_for_log(graph, 'plant', 'step 0')
     os.killpg(graph.pid('controller'), signal.SIGSTOP)
     try:
         gate.touch()
@@ -325,7 +314,7 @@ def test_recorder_is_a_required_peer_of_the_handshake(graph, tmp_path):
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('controller', params_files=[pfile])
     plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the controller's
-    _wait_for_log(graph, 'controller', 'waiting for the plant')
+    wait_for_log(graph, 'controller', 'waiting for the plant')
     _open(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     assert res.processes['plant'].returncode == 1
@@ -385,7 +374,6 @@ def test_run_graph_domain_id_is_reserved_like_the_default(clean_env, ros_domain)
     assert r.returncode == 1
     assert r.stderr.strip() == (f'run_graph.py: error: --domain-id {ros_domain} is reserved '
                                 'by another run on this machine')
-
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import script_command
+from helpers import script_command, wait_for_log
 
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
@@ -62,17 +62,6 @@ def _same_trace(tr, ref, n: int | None = None) -> None:
     for c in COLUMNS:
         want = getattr(ref, c) if n is None else getattr(ref, c)[:n]
         np.testing.assert_array_equal(getattr(tr, c), want, err_msg=c)
-
-
-def _wait_for_log(graph, name: str, text: str, timeout_s: float = 120.0) -> None:
-    path = graph.log_dir / f'{name}.err'
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if path.exists() and text in path.read_text(errors='replace'):
-            return
-        assert name in graph.running(), f'{name} ended before logging {text!r}'
-        time.sleep(0.02)
-    raise AssertionError(f'{name} did not log {text!r} within {timeout_s} s')
 
 
 def _start_recorded(graph, sc: StepScenario, *, timeout_s: float,
@@ -235,7 +224,7 @@ def test_a_partition_shorter_than_the_timeout_is_survived(hosts, tmp_path):
     sc = StepScenario(nn='paper-sim', duration_s=0.1)  # 1000 samples: well over 0.1 s
     with NodeGraph(log_dir=tmp_path / 'log', placement=hosts) as g:
         bag = _start_recorded(g, sc, timeout_s=20.0, recorder_timeout_s=40.0)
-        _wait_for_log(g, 'plant', 'step 0')
+        wait_for_log(g, 'plant', 'step 0')
         # every participant exists and is matched: none maps Fast DDS shared memory
         for name in NODE_NAMES:
             assert _fastdds_shm(g.pid(name)) == [], name
@@ -268,7 +257,7 @@ def test_a_partition_longer_than_the_timeout_ends_every_node(hosts, tmp_path):
     sc = StepScenario(nn='paper-sim', duration_s=100.0)  # far longer than the test
     with NodeGraph(log_dir=tmp_path / 'log', placement=hosts) as g:
         bag = _start_recorded(g, sc, timeout_s=2.0, recorder_timeout_s=4.0)
-        _wait_for_log(g, 'plant', 'step 0')
+        wait_for_log(g, 'plant', 'step 0')
         # the plant, alone on its host, listens where the RTPS port formula says
         ss = subprocess.run(hosts.wrap('plant', ['ss', '-uln']), capture_output=True,
                             text=True, check=True).stdout

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import REPO, script_command
+from helpers import REPO, script_command, wait_for_log
 
 from hdd_bag import bag as hbag
 from hdd_bag.recorder_node import recorder_command
@@ -28,17 +28,6 @@ from hdd_studies.section5.loop import simulate
 
 SRC = REPO / 'ros2_ws' / 'src'
 COLUMNS = ('y', 'd', 'u_linear', 'u_nn', 'f_true', 'f_hat')
-
-
-def _wait_for_log(graph, name: str, text: str, timeout: float = 120.0) -> None:
-    path = graph.log_dir / f'{name}.err'
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and text in path.read_text(errors='replace'):
-            return
-        assert name in graph.running(), f'{name} ended before logging {text!r}'
-        time.sleep(0.02)
-    raise AssertionError(f'{name} did not log {text!r} within {timeout} s')
 
 
 def _last_line(text: str, prefix: str) -> str:
@@ -75,7 +64,7 @@ def _stray_controller(graph) -> None:
     graph.start('stray', node_command(*NODES['controller'], params={
         'kp_v_per_um': 0.03, 'startup_timeout_s': 300.0, 'timeout_s': 60.0,
         'run_token': ''}) + ['-r', '__node:=stray'])
-    _wait_for_log(graph, 'stray', 'waiting for the plant')
+    wait_for_log(graph, 'stray', 'waiting for the plant')
 
 
 @pytest.mark.graph
@@ -97,7 +86,7 @@ def test_a_stray_that_answers_first_stops_a_run_by_hand_with_a_collision(graph, 
     if recorded:
         graph.start('recorder', recorder_command(bag, run_token=''))
     graph.start_node('plant', params_files=[pfile])
-    _wait_for_log(graph, 'plant', 'step 0')
+    wait_for_log(graph, 'plant', 'step 0')
     graph.start_node('controller', params_files=[pfile])
     res = graph.wait(timeout_s=300, until=['plant', 'recorder'] if recorded else ['plant'])
     plant = res.processes['plant']
@@ -120,7 +109,7 @@ def test_a_stray_beside_a_paired_run_is_never_applied(ros_domain, clean_env, gra
     graph.start('stray', node_command(*NODES['controller'], params={
         'kp_v_per_um': 0.03, 'startup_timeout_s': 300.0, 'run_token': ''},
         namespace='/pair') + ['-r', '__node:=stray'])
-    _wait_for_log(graph, 'stray', 'waiting for the plant')
+    wait_for_log(graph, 'stray', 'waiting for the plant')
     csv, bag = tmp_path / 't.csv', tmp_path / 'bag'
     r = subprocess.run(script_command('run_graph.py', '--nn', 'paper-sim', '--duration', '0.3',
                                       '--domain-id', str(ros_domain), '--namespace', '/pair',
@@ -193,7 +182,7 @@ def test_two_hand_graphs_in_one_namespace_never_run_wrong(graph, tmp_path, apart
     sc = StepScenario(nn='off', duration_s=0.5)
     _hand_graph(graph, 'a', sc, tmp_path)
     if apart_s:
-        _wait_for_log(graph, 'plant_a', 'waiting for')
+        wait_for_log(graph, 'plant_a', 'waiting for')
         time.sleep(apart_s)
     _hand_graph(graph, 'b', sc, tmp_path)
     res = graph.wait(timeout_s=300, until=['plant_a', 'plant_b'])

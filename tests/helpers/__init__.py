@@ -63,6 +63,19 @@ def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
         time.sleep(0.02)
 
 
+def wait_for_log(graph, name: str, text: str, timeout_s: float = 120.0) -> None:
+    """Wait until process ``name`` of ``graph`` has written ``text`` to its stderr log; fail if
+    it ends first or ``timeout_s`` passes."""
+    path = graph.log_dir / f'{name}.err'
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if path.exists() and text in path.read_text(errors='replace'):
+            return
+        assert name in graph.running(), f'{name} ended before logging {text!r}'
+        time.sleep(0.02)
+    raise AssertionError(f'{name} did not log {text!r} within {timeout_s} s')
+
+
 def domain_processes(domain: int) -> list[int]:
     """Pids of the live processes on ROS domain ``domain`` (from their environment)."""
     pids = []
