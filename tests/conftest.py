@@ -101,15 +101,9 @@ def no_network_namespace_is_left():
 
 
 def _alive_other(pid: int) -> bool:
-    if pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    return True
+    from hdd_bringup import netns
+
+    return pid != os.getpid() and netns.creator_alive(pid)
 
 
 @pytest.fixture

@@ -151,14 +151,21 @@ def sweep_stale() -> list[str]:
     gone = []
     prefixes = {m.group(0)[:-1] for ns in list_namespaces() if (m := PREFIX_RE.match(ns))}
     for prefix in sorted(prefixes):
-        pid = int(PREFIX_RE.match(prefix + '-').group(1))
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
+        if not creator_alive(int(PREFIX_RE.match(prefix + '-').group(1))):
             gone += remove(prefix)
-        except PermissionError:
-            pass
     return gone
+
+
+def creator_alive(pid: int) -> bool:
+    """Whether the process that named namespaces ``hddns<pid>x...`` may still use them (a
+    process ``pid`` exists, whoever owns it)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
 
 
 def shm_mappings(pid: int) -> list[str]:
