@@ -19,6 +19,7 @@ import pytest
 import rclpy
 from helpers import PY, private_domain, start, stop
 from helpers.fakes import Listener
+from helpers.foxglove_client import Client
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -515,8 +516,6 @@ def test_loop_and_start_offset(domain, nn_bag):
 def test_republish_to_a_foxglove_client(nn_bag):
     """``--foxglove 127.0.0.1:0 --private-domain``: nobody on ROS, the Foxglove client that
     subscribes to the measurements is the subscriber waited for, and it gets every one."""
-    from test_foxglove import Client
-
     sc, tr, path = nn_bag
     proc = start([*REPLAY, str(path), '--private-domain', '--foxglove', '127.0.0.1:0'])
     try:

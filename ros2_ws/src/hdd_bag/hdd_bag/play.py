@@ -123,6 +123,11 @@ def _publishers(node, names: Iterable[str]) -> dict[str, object]:
     return {n: create_publisher(node, hbag.TOPICS_BY_NAME[n]) for n in names}
 
 
+#: How long discovery must add no subscriber on any republished topic before the first sample
+#: goes out (s).
+DISCOVERY_SETTLE_S = 0.3
+
+
 def _wait_until(cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> bool:
     end = time.monotonic() + timeout_s
     while not cond():
@@ -136,8 +141,9 @@ def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float
                          view=None) -> str:
     """Wait until the measurement publisher (or the first one) has ``n`` matched
     subscriptions -- or, with a Foxglove ``view``, a client subscribed to its channel --, then
-    until every subscription discovered on any republished topic is matched too (its first
-    samples would be lost otherwise); returns the topic waited on.
+    until every subscription discovered on any republished topic is matched too and discovery
+    added none for :data:`DISCOVERY_SETTLE_S` (a reader's first samples would be lost
+    otherwise); returns the topic waited on.
 
     Raises
     ------
@@ -152,9 +158,24 @@ def wait_for_subscribers(node, pubs: dict[str, object], n: int, timeout_s: float
         raise ReplayError(f'no subscriber on {name} within {timeout_s:g} s on ROS_DOMAIN_ID '
                           f'{_domain()} (found {first.get_subscription_count()}, need {n}); '
                           'nothing was published')
-    _wait_until(lambda: all(p.get_subscription_count() >= node.count_subscribers(t)
-                            for t, p in pubs.items()), max(0.0, end - time.monotonic()))
+    _wait_settled(node, pubs, end)
     return name
+
+
+def _wait_settled(node, pubs: dict[str, object], end: float) -> None:
+    # A subscriber's endpoints are announced one by one: the one on another topic may be
+    # discovered after its measurement reader matched. Wait until the discovered readers on
+    # every topic are matched and none was added for DISCOVERY_SETTLE_S (or until ``end``).
+    last, since = None, time.monotonic()
+    while time.monotonic() < end:
+        seen = tuple(node.count_subscribers(t) for t in pubs)
+        if seen != last:
+            last, since = seen, time.monotonic()
+        elif (time.monotonic() - since >= DISCOVERY_SETTLE_S
+              and all(p.get_subscription_count() >= c
+                      for p, c in zip(pubs.values(), seen, strict=True))):
+            return
+        time.sleep(0.02)
 
 
 def start_sample(n_samples: int, ts_s: float, start_offset_s: float) -> int:

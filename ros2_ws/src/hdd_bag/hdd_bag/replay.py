@@ -19,8 +19,9 @@ topics, ``--foxglove [[HOST:]PORT]`` also serves them over the Foxglove WebSocke
 (:mod:`hdd_bag.foxglove_view`). It first waits (``--wait-timeout``, default 30 s) until the
 measurement topic has ``--wait-subscribers`` subscribers (default 1; with ``--foxglove`` a
 Foxglove client subscribed to the measurements counts too) and every subscriber discovered on
-a republished topic is matched, saying so in one line, and fails with one line and exit 1 if
-none came: nothing is reported as replayed that nobody received. Pacing:
+a republished topic is matched with none added for 0.3 s, saying so in one line, and fails
+with one line and exit 1 if none came: nothing is reported as replayed that nobody
+received. Pacing:
 
 * default, as fast as the subscribers take it: after every ``--window`` samples (default 10)
   each publisher waits until all its matched reliable subscriptions acknowledged what it sent
