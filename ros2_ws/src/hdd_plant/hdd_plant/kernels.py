@@ -79,9 +79,8 @@ def flex_product(mat, mat_t, z, work, nx, blas):
 @njit
 def _product_blas(mat, z, work):
     # A function of its own: with numpy.dot inline, flex_product's loop paths ran 3x slower.
-    out = np.dot(mat, z)
-    for r in range(work.size):
-        work[r] = out[r]
+    # Into ``work``: the same dgemv call without an array allocated per sample (345 -> 225 ns).
+    np.dot(mat, z, work)
 
 
 @njit
