@@ -12,6 +12,7 @@ states scaled to unit DC gain, so every block of the 10x10 system matrix is of s
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -241,8 +242,15 @@ def flex_matrix(sections: tuple[Section, ...], pieces_s) -> np.ndarray:
     -------
     ndarray, shape (n + 1, n + 2 (m + 1))
         Maps ``[x(k), y_bar nodes (m+1), yd_bar nodes (m+1)]`` to ``[x(k+1), y(k+1)]``,
-        the layout of :class:`FlexDiscretisation`.
+        the layout of :class:`FlexDiscretisation`; a copy of the one computed for these
+        sections and pieces (a run builds its plant once per call of ``simulate``, and the
+        matrix exponentials cost more than a short run's samples).
     """
+    return _flex_matrix(tuple(sections), tuple(float(h) for h in pieces_s)).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _flex_matrix(sections: tuple[Section, ...], pieces_s: tuple[float, ...]) -> np.ndarray:
     a, b, c, d = cascade_state_space(sections)
     if d != 0.0:
         raise ValueError(f'the cascade must be strictly proper, got feedthrough {d!r}')
@@ -264,7 +272,9 @@ def flex_matrix(sections: tuple[Section, ...], pieces_s) -> np.ndarray:
         gv[:, i + 1] += pg[:, 3]
         prop = prop @ phi_h
     top = np.hstack([prop, gy, gv])
-    return np.vstack([top, c @ top])
+    out = np.vstack([top, c @ top])
+    out.setflags(write=False)
+    return out
 
 
 class FlexDiscretisation:
