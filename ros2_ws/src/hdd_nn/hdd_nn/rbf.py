@@ -68,9 +68,10 @@ def _float_tuple(name: str, values) -> tuple[float, ...]:
         raise ValueError(f'{name} must be a sequence of numbers, got {values!r}')
     out = []
     for i, v in enumerate(values):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise ValueError(f'{name}[{i}] must be a real number, got {v!r}')
-        v = float(v)
+        if type(v) is not float:  # the common case skips the (slow) abstract checks
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f'{name}[{i}] must be a real number, got {v!r}')
+            v = float(v)
         if not math.isfinite(v):
             raise ValueError(f'{name}[{i}] must be finite, got {v!r}')
         out.append(v)

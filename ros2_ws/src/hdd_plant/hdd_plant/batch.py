@@ -134,8 +134,11 @@ class BatchVcmPlant:
         self.ts_s = float(p0.ts_s)
         self._h = self.ts_s / self._n
         self._kg = shared_or_array([p.gain_um_s2_per_v for p in runs])
-        laws: dict[PlantParams, object] = {}
-        self._law = _LawVec([laws.setdefault(p, p.law()) for p in runs])
+        laws: dict[PlantParams, object] = {}  # law() validates: once per distinct drive
+        for p in runs:
+            if p not in laws:
+                laws[p] = p.law()
+        self._law = _LawVec([laws[p] for p in runs])
         # Scratch scalar plants (one per distinct drive) whose event methods resolve the rare
         # sub-steps; run i's is self._scalars[self._drive[i]].
         drives: dict[PlantParams, int] = {}

@@ -88,9 +88,11 @@ def _peng_plant(run_params, mats: np.ndarray, mat_idx: np.ndarray) -> _Plant:
         for name in ('ts_s', 'substeps', 'disturbance'):
             if getattr(p, name) != getattr(p0, name):
                 raise TypeError(f'runs of several {name} in one batch have no kernel')
-    rows: dict = {}
-    laws = np.stack([rows.setdefault(p, law_row(p.law(), p.gain_um_s2_per_v))
-                     for p in run_params])
+    rows: dict = {}  # one law row per distinct drive (PlantParams.law() validates: 0.3 ms)
+    for p in run_params:
+        if p not in rows:
+            rows[p] = law_row(p.law(), p.gain_um_s2_per_v)
+    laws = np.stack([rows[p] for p in run_params])
     law = p0.law()
     n = int(p0.substeps)
     ts = float(p0.ts_s)
