@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from hdd_common.metrics import step_metrics
+from hdd_common.metrics import step_metrics, step_metrics_rows
 from hdd_common.scenario import StepScenario
 from hdd_common.stamps import ns_to_step, sec_nanosec_to_step, step_to_ns, step_to_sec_nanosec
 
@@ -78,6 +78,46 @@ def test_step_metrics_never_settled_and_negative_steps():
     m = step_metrics(t, -np.where(t >= 0.1, 1.1, 0.0), -1.0, 0.1)
     assert_allclose(m['overshoot'], 0.1, rtol=1e-12)
     assert m['settling_time_s'] == float(t[t >= 0.1][0] - 0.1) or m['settling_time_s'] >= 0
+
+
+def _loop_metrics(t, y, a, t0, band=0.02):
+    """Settling time and overshoot sample by sample, in plain Python (the definition)."""
+    idx = [k for k in range(t.size) if t[k] >= t0 - 1e-12]
+    last_out = None
+    for j, k in enumerate(idx):
+        if abs(y[k] - a) > band * abs(a):
+            last_out = j
+    if last_out is None:
+        settle = 0.0
+    elif last_out == len(idx) - 1:
+        settle = math.inf
+    else:
+        settle = t[idx[last_out + 1]] - t0
+    peak = max(math.copysign(1.0, a) * y[k] for k in idx) if not any(
+        math.isnan(y[k]) for k in idx) else math.nan
+    return settle, max(0.0, (peak - abs(a)) / abs(a))
+
+
+@pytest.mark.parametrize('a', [1.0, -0.5, 2.0])
+def test_step_metrics_rows_are_the_metrics_of_each_row(a):
+    rng = np.random.default_rng(7)
+    t = np.arange(200) * 1e-4
+    t0 = 20 * 1e-4
+    base = np.where(t >= t0, a * (1.0 - np.exp(-(t - t0) / 2e-3)), 0.0)
+    rows = [base, base * 1.3, np.where(t >= t0, a, 0.0),
+            base + 0.05 * a * rng.standard_normal(200), np.where(t >= t0, a * 1.01, 0.0),
+            base * np.where(t > 0.015, 2.0, 1.0)]
+    nan_row = base.copy()
+    nan_row[100] = math.nan
+    rows.append(nan_row)
+    y = np.stack(rows)
+    got = step_metrics_rows(t, y, a, t0)
+    assert np.isinf(got['settling_time_s'][3:5]).tolist() == [True, False]  # noise, 1 %
+    for i, row in enumerate(y):
+        want = _loop_metrics(t, row, a, t0)
+        np.testing.assert_equal((got['settling_time_s'][i], got['overshoot'][i]), want)
+        m = step_metrics(t, row, a, t0)
+        np.testing.assert_equal((m['settling_time_s'], m['overshoot']), want)
 
 
 def test_step_metrics_rejects_mismatched_input():

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from hdd_common.metrics import step_metrics
+from hdd_common.metrics import step_metrics_rows
 from hdd_nn.rbf import RbfConfig
 from hdd_studies.design.certificate import frequency_grid, linear_stability_gain_limit
 from hdd_studies.design.loops import ClosedLoop, addon_gain, law_sign, with_addon
@@ -102,15 +102,10 @@ def section5_performance(config: RbfConfig, gammas: np.ndarray, sigmas: np.ndarr
     out = run_batch(plant, BatchPid(PidController(PidParams(ts_s=ts)), n_runs),
                     BatchRbf(cfgs), demand, record=('y',))
     t = np.arange(n_steps) * ts
-    settle = np.empty(n_runs)
-    over = np.empty(n_runs)
-    for i in range(n_runs):
-        y = out['y'][i]
-        if not np.all(np.isfinite(y)):
-            settle[i], over[i] = math.inf, math.nan
-            continue
-        m = step_metrics(t, y, amplitude_um, k0 * ts)
-        settle[i], over[i] = m['settling_time_s'], m['overshoot']
+    m = step_metrics_rows(t, out['y'], amplitude_um, k0 * ts)
+    lost = ~np.all(np.isfinite(out['y']), axis=1)
+    settle = np.where(lost, math.inf, m['settling_time_s'])
+    over = np.where(lost, math.nan, m['overshoot'])
     shape = (sigmas.size, gammas.size)
     return {'settling_time_s': settle.reshape(shape), 'overshoot': over.reshape(shape)}
 
