@@ -108,6 +108,41 @@ def test_graph_with_other_substeps_and_disturbance(ros_domain):
     assert run.summary['ignored'] == {'/hdd/u_linear': 0, '/hdd/u_nn': 0}
 
 
+def test_a_tool_watching_clock_and_plant_truth_gets_every_sample(graph, tmp_path):
+    """The plant writes /clock and plant_truth only while a reader is matched: a tool that
+    subscribed before the run starts gets all of them, in order."""
+    from helpers.fakes import Listener
+
+    from hdd_common import topics as tp
+    from hdd_common.stamps import step_to_sec_nanosec
+
+    sc = StepScenario(nn='paper-sim', duration_s=0.01)  # 100 samples: within the reader depth
+    tool = Listener(tools=(tp.CLOCK, tp.PLANT_TRUTH))
+    try:
+        params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', run_id='test-run')
+        pfile = write_params(graph.log_dir / 'params.yaml', params)
+        graph.start_node('plant', params_files=[pfile])
+        graph.start_node('nn', params_files=[pfile])
+        # The plant's writers exist before its handshake, which the controller completes.
+        end = time.monotonic() + 60
+        while any(sub.get_publisher_count() < 1 for sub in tool.subs.values()):
+            assert time.monotonic() < end, 'the plant never published /clock or plant_truth'
+            time.sleep(0.05)
+        time.sleep(0.5)  # and the plant's writers match the tool's readers
+        graph.start_node('controller', params_files=[pfile])
+        res = graph.wait(timeout_s=120)
+        assert all(p.returncode == 0 for p in res.processes.values()), res.processes
+        want = [step_to_sec_nanosec(k, sc.ts_s) for k in range(sc.n_steps)]
+        end = time.monotonic() + 30
+        while any(len(v) < sc.n_steps for v in tool.stamps.values()) and \
+                time.monotonic() < end:
+            time.sleep(0.05)
+        assert tool.stamps[tp.CLOCK.name] == want
+        assert tool.stamps[tp.PLANT_TRUTH.name] == want
+    finally:
+        tool.close()
+
+
 # --------------------------------------------------------------------------------------------
 # Missing and dying peers: the loop never runs on with stale control
 # --------------------------------------------------------------------------------------------

@@ -353,9 +353,11 @@ class Graph:
 
 
 class Listener:
-    """Counts measurements in a background thread (to act once a run is under way)."""
+    """Counts measurements in a background thread (to act once a run is under way); with
+    ``tools``, also keeps the stamps ``(sec, nanosec)`` of each of those topics, as a tool that
+    watches a live graph would receive them (:attr:`stamps`, by topic name)."""
 
-    def __init__(self) -> None:
+    def __init__(self, tools: tuple[tp.Topic, ...] = ()) -> None:
         import threading
 
         self.ctx = _context()
@@ -363,6 +365,10 @@ class Listener:
         self.count = 0
         self.node.create_subscription(message_type(tp.MEASUREMENT), tp.MEASUREMENT.name,
                                       self._on, graph_qos(tp.MEASUREMENT))
+        self.stamps: dict[str, list[tuple[int, int]]] = {t.name: [] for t in tools}
+        self.subs = {t.name: self.node.create_subscription(
+            message_type(t), t.name, self._keeper(t.name), graph_qos(t, reader=True))
+            for t in tools}
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = False
@@ -372,6 +378,14 @@ class Listener:
     def _on(self, m) -> None:
         if not m.header.frame_id:
             self.count += 1
+
+    def _keeper(self, name: str):
+        def keep(m) -> None:
+            if hasattr(m, 'clock'):
+                self.stamps[name].append((m.clock.sec, m.clock.nanosec))
+            elif not m.header.frame_id:  # a sample, not a handshake probe
+                self.stamps[name].append((m.header.stamp.sec, m.header.stamp.nanosec))
+        return keep
 
     def _spin(self) -> None:
         while not self._stop:

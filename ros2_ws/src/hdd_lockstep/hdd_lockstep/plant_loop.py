@@ -2,8 +2,9 @@
 handshake, samples 0 .. n-1 in lockstep, the NN states reordered into the trace, the run end.
 
 Per sample k (``docs/topics.md``): publish the measurement (y(k), d(k)) stamped t_k, ``/clock``
-t_k and the previous sample's plant truth; wait for ``u_linear`` stamped t_k (and ``u_nn``, and
-with a recorder its ack of sample k-1); integrate u(k) = u_L(k) + u_NL(k) over [t_k, t_k+1).
+t_k and the previous sample's plant truth (these two while a reader is matched); wait for
+``u_linear`` stamped t_k (and ``u_nn``, and with a recorder its ack of sample k-1); integrate
+u(k) = u_L(k) + u_NL(k) over [t_k, t_k+1).
 """
 
 from __future__ import annotations
@@ -171,6 +172,8 @@ class PlantLoop:
         waiter, timeout = self.waiter, self.timeout_s
         i_ul, i_unl, i_ack = self.i_ul, self.i_unl, self.i_ack
         pub_meas, pub_clock, pub_truth = self.pub_meas, self.pub_clock, self.pub_truth
+        clock_readers = pub_clock.get_subscription_count
+        truth_readers = pub_truth.get_subscription_count
         pack_meas, pack_truth, pack_clock = (wire.MEASUREMENT.encode, wire.PLANT_TRUTH.encode,
                                              wire.CLOCK.encode)
         check = self.master.check_mid_run
@@ -191,8 +194,12 @@ class PlantLoop:
             y = plant.y_um
             d = demand(k)
             pub_meas.publish(pack_meas(stamp[0], stamp[1], y, d))
-            pub_clock.publish(pack_clock(*stamp))
-            if prev is not None:  # truth(k-1): after the step that produced it
+            # /clock and plant_truth only while a reader is matched: a volatile writer
+            # delivers to matched readers only anyway, and the two writes cost the plant a
+            # quarter of its CPU per sample while its peers compute on the same cores.
+            if clock_readers():
+                pub_clock.publish(pack_clock(*stamp))
+            if prev is not None and truth_readers():  # truth(k-1): after the step
                 pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
             check(k)
             pivot, velocity = plant.pivot_um, plant.pivot_velocity_um_s
@@ -219,7 +226,7 @@ class PlantLoop:
                                  pivot, velocity)
             prev = stamp
         self.k = sc.n_steps
-        if prev is not None:
+        if prev is not None and truth_readers():
             pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
 
     def _flush_rows(self) -> None:
