@@ -300,15 +300,16 @@ def simulate_compiled(plan: SinglePlan, demand: np.ndarray, n_nodes: int):
     Returns
     -------
     out : ndarray, shape (8, n_steps)
-        y, d, u_linear, u_nn, f_true, f_hat, pivot, pivot_velocity.
+        y, d, u_linear, u_nn, f_true, f_hat, pivot, pivot_velocity (after ``done`` samples:
+        undefined).
     weights : ndarray, shape (n_steps, n_nodes)
     done : int
         Samples completed; less than n_steps where a non-finite value stopped the run (the
         caller reruns the Python engine to raise its error).
     """
     n = demand.size
-    out = np.zeros((8, n))
-    weights = np.zeros((n, n_nodes))
+    out = np.empty((8, n))  # every sample written (a stopped run's rest is not used)
+    weights = np.empty((n, n_nodes))
     p = plan.plant
     done = _single(*p.args(), plan.ckind, plan.ccoef, plan.cn, plan.akind, plan.aprm,
                    max(plan.m, 1), np.ascontiguousarray(demand, dtype=float), out, weights)

@@ -140,12 +140,9 @@ def _simulate_compiled(scenario, plant, ctrl, nn) -> Trace | None:
     out, weights, done = simulate_compiled(plan, _demand(scenario, n), n_nodes)
     if done < n:
         return None
-    tr = Trace.empty(n, n_nodes)
-    tr.t[:] = _times_s(n, scenario.ts_s)
-    tr.y[:], tr.d[:], tr.u_linear[:], tr.u_nn[:] = out[0], out[1], out[2], out[3]
-    tr.f_true[:], tr.f_hat[:], tr.pivot[:], tr.pivot_velocity[:] = out[4], out[5], out[6], out[7]
-    tr.weights[:] = weights
-    return tr
+    # The trace's columns are the kernel's rows (views, no copy of eight columns).
+    return Trace(np.arange(n, dtype=np.int64), _times_s(n, scenario.ts_s), *out[:6],
+                 weights=weights, pivot=out[6], pivot_velocity=out[7])
 
 
 def trace_metrics(trace: Trace, scenario: StepScenario) -> dict[str, float | int]:
