@@ -195,8 +195,8 @@ class PlantLoop:
             d = demand(k)
             pub_meas.publish(pack_meas(stamp[0], stamp[1], y, d))
             # /clock and plant_truth only while a reader is matched: a volatile writer
-            # delivers to matched readers only anyway, and the two writes cost the plant a
-            # quarter of its CPU per sample while its peers compute on the same cores.
+            # delivers to matched readers only anyway, and the two writes cost the plant
+            # about a sixth of its CPU per sample while its peers compute on the same cores.
             if clock_readers():
                 pub_clock.publish(pack_clock(*stamp))
             if prev is not None and truth_readers():  # truth(k-1): after the step
