@@ -556,3 +556,45 @@ def test_bad_republish_input_gives_one_line_and_exit_2(nn_bag, tmp_path, extra, 
     assert rc == 2
     assert text in _one_error_line(err)
     assert not (tmp_path / 'new').exists()
+
+
+class _Pub:
+    def __init__(self, matched) -> None:
+        self.matched = matched
+
+    def get_subscription_count(self) -> int:
+        return self.matched()
+
+
+class _Graph:
+    """A node whose discovered readers per topic follow ``timeline`` [(from_s, {topic: n})]."""
+
+    def __init__(self, timeline) -> None:
+        self.t0 = time.monotonic()
+        self.timeline = timeline
+
+    def now(self) -> dict:
+        t = time.monotonic() - self.t0
+        return [seen for since, seen in self.timeline if since <= t][-1]
+
+    def count_subscribers(self, topic: str) -> int:
+        return self.now().get(topic, 0)
+
+
+def test_the_first_sample_waits_until_discovery_is_quiet_and_every_reader_matched():
+    """A reader of plant_truth announced 0.2 s after the measurement reader matched is waited
+    for (as are the DISCOVERY_SETTLE_S of quiet after it); without one, only the quiet."""
+    from hdd_bag.play import DISCOVERY_SETTLE_S, wait_for_subscribers
+
+    m, p = tp.MEASUREMENT.name, tp.PLANT_TRUTH.name
+    g = _Graph([(0.0, {m: 1}), (0.2, {m: 1, p: 1})])
+    pubs = {m: _Pub(lambda: 1), p: _Pub(lambda: g.count_subscribers(p))}
+    t0 = time.monotonic()
+    assert wait_for_subscribers(g, pubs, 1, 10.0) == m
+    assert time.monotonic() - t0 >= 0.2 + DISCOVERY_SETTLE_S
+    # A reader discovered but never matched: the wait ends at the timeout, not before.
+    g = _Graph([(0.0, {m: 1, p: 1})])
+    pubs = {m: _Pub(lambda: 1), p: _Pub(lambda: 0)}
+    t0 = time.monotonic()
+    wait_for_subscribers(g, pubs, 1, 1.0)
+    assert time.monotonic() - t0 >= 1.0
