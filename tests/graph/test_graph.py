@@ -19,11 +19,14 @@ import numpy as np
 import pytest
 from helpers import domain_processes as _graph_processes
 from helpers import gated_command, peer_command, script_command, wait_for_file, wait_for_log
+from helpers.fakes import Listener
 
 from hdd_bringup.graph import NODES, GraphError, NodeGraph, node_command
 from hdd_bringup.scenario_run import load_trace, run_scenario, scenario_parameters
+from hdd_common import topics as tp
 from hdd_common.params_yaml import write_params_file as write_params
 from hdd_common.scenario import StepScenario
+from hdd_common.stamps import step_to_sec_nanosec
 from hdd_common.trace import read_trace_csv
 from hdd_studies.section5.loop import simulate
 
@@ -111,11 +114,6 @@ def test_graph_with_other_substeps_and_disturbance(ros_domain):
 def test_a_tool_watching_clock_and_plant_truth_gets_every_sample(graph, tmp_path):
     """The plant writes /clock and plant_truth only while a reader is matched: a tool that
     subscribed before the run starts gets all of them, in order."""
-    from helpers.fakes import Listener
-
-    from hdd_common import topics as tp
-    from hdd_common.stamps import step_to_sec_nanosec
-
     sc = StepScenario(nn='paper-sim', duration_s=0.01)  # 100 samples: within the reader depth
     tool = Listener(tools=(tp.CLOCK, tp.PLANT_TRUTH))
     try:
