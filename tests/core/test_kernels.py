@@ -172,6 +172,23 @@ def test_the_loop_sum_of_g_r_stays_within_rounding_of_blas():
 
 
 @needs_numba
+@pytest.mark.parametrize('shape', [(11, 14), (11, 32), (13, 20), (1, 1), (3, 1100)])
+def test_the_kernels_dgemv_is_numpy_dot_bit_for_bit(shape):
+    """The G_r product's direct BLAS call (numpy.dot's dgemv without numba's checks, or
+    numpy.dot itself past the constant table) gives numpy's sums to the last bit, and the
+    direct call is the one in use."""
+    from hdd_plant.kernels import _product_blas
+
+    assert jit.DGEMV is not None  # scipy's capsule was found and registered
+    rng = np.random.default_rng(shape[0] * 1000 + shape[1])
+    mat = rng.standard_normal(shape) * np.logspace(-8, 8, shape[1])
+    z = rng.standard_normal(shape[1])
+    work = np.full(shape[0], np.nan)
+    _product_blas(mat, z, work)
+    np.testing.assert_array_equal(work, np.dot(mat, z))
+
+
+@needs_numba
 @pytest.mark.graph
 def test_a_process_forked_after_a_parallel_kernel_runs_kernels():
     """The spin-stand study forks its second process; GNU OpenMP would end such a child."""

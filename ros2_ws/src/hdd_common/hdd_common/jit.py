@@ -27,7 +27,8 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ['AVAILABLE', 'CACHE_DIR', 'KERNEL_PACKAGES', 'UNAVAILABLE_REASON', 'njit', 'prange']
+__all__ = ['AVAILABLE', 'CACHE_DIR', 'DGEMV', 'KERNEL_PACKAGES', 'UNAVAILABLE_REASON', 'njit',
+           'prange']
 
 KERNEL_PACKAGES = ('hdd_plant', 'hdd_controller', 'hdd_nn', 'hdd_studies')
 """The packages whose ``kernels.py`` holds compiled kernels (their sources key the cache)."""
@@ -101,7 +102,34 @@ else:
         os.environ['NUMBA_THREADING_LAYER'] = 'forksafe'
         numba.config.THREADING_LAYER = 'forksafe'
 
+DGEMV_SYMBOL = 'hdd_servo_scipy_dgemv'
+DGEMV = None
+"""``numba.types.ExternalFunction`` of scipy's Fortran ``dgemv`` (every argument a pointer:
+trans, m, n, alpha, a, lda, x, incx, beta, y, incy), or None without numba or that capsule."""
+
+
+def _capsule_address(capsule) -> int:
+    import ctypes
+
+    name = ctypes.pythonapi.PyCapsule_GetName
+    name.restype, name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    pointer.restype, pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    return pointer(capsule, name(capsule))
+
+
 if AVAILABLE:
+    try:
+        import llvmlite.binding
+        from scipy.linalg import cython_blas
+    except ImportError:  # numpy.dot's path stays (the same routine, numba's checks around it)
+        pass
+    else:
+        llvmlite.binding.add_symbol(DGEMV_SYMBOL,
+                                    _capsule_address(cython_blas.__pyx_capi__['dgemv']))
+        _P = numba.types.voidptr
+        DGEMV = numba.types.ExternalFunction(DGEMV_SYMBOL, numba.types.void(*[_P] * 11))
+
     def njit(*args, **kwargs):
         """``numba.njit`` with ``cache=True`` where a cache directory could be set up (and
         no fastmath)."""

@@ -16,9 +16,10 @@ coefficients of :class:`hdd_plant.peng.PivotLaw`, so every run of a batch may ha
 integration (sub-steps, pieces) are shared by a batch. G_r is one matrix per run, picked from
 a stack by index (runs of one drive share theirs).
 
-The G_r product is ``numpy.dot`` of the matrix and ``z`` where bit-equality is wanted, as in
-the scalar plants: numba calls the same BLAS routine (``dgemv``) and gets the very sums numpy
-gets. A loop over the rows (``blas=False``, :func:`flex_product`) is faster for a batch (no
+The G_r product is BLAS ``dgemv`` of the matrix and ``z`` where bit-equality is wanted, as
+``numpy.dot`` in the scalar plants: called directly (:data:`hdd_common.jit.DGEMV`, the routine
+numba's ``numpy.dot`` calls, with its arguments), it gives the very sums numpy gets. A loop
+over the rows (``blas=False``, :func:`flex_product`) is faster for a batch (no
 call, no allocation per sample) and adds in another order: it differs from BLAS in the last
 bits of y, and the trajectories stay within 1e-12 relative of the reference over the
 Section 5 and 6 scenarios (measured in ``tests/core/test_kernels.py``). Units: um, s, V, um/s^2.
@@ -30,6 +31,7 @@ import math
 
 import numpy as np
 
+from hdd_common import jit
 from hdd_common.jit import njit
 from hdd_plant.peng import PivotLaw
 
@@ -76,11 +78,38 @@ def flex_product(mat, mat_t, z, work, nx, blas):
         z[r] = work[r]
 
 
+# dgemv's read-only arguments, pointed at in these constant tables (compiled into the
+# kernels, so no scratch per call): an int n is _BLAS_INTS[n], alpha 1 and beta 0, 'T'.
+_BLAS_INTS = np.arange(1024, dtype=np.int32)
+_BLAS_ONE_ZERO = np.array([1.0, 0.0])
+_BLAS_TRANS = np.array([ord('T')], dtype=np.uint8)
+_DGEMV = jit.DGEMV
+
+
 @njit
-def _product_blas(mat, z, work):
+def _product_numpy(mat, z, work):
     # A function of its own: with numpy.dot inline, flex_product's loop paths ran 3x slower.
     # Into ``work``: the same dgemv call without an array allocated per sample (345 -> 225 ns).
     np.dot(mat, z, work)
+
+
+if _DGEMV is None:
+    _product_blas = _product_numpy
+else:
+    @njit
+    def _product_blas(mat, z, work):
+        # numpy.dot's very call for a C-contiguous (rows, cols) matrix: Fortran dgemv of its
+        # (cols, rows) column-major view, transposed; 225 -> 170 ns without numba's checks.
+        rows, cols = mat.shape
+        if cols >= _BLAS_INTS.size or rows >= _BLAS_INTS.size:
+            _product_numpy(mat, z, work)
+            return
+        ints = _BLAS_INTS.ctypes.data
+        lda = ints + 4 * cols
+        one = ints + 4
+        alpha = _BLAS_ONE_ZERO.ctypes.data
+        _DGEMV(_BLAS_TRANS.ctypes.data, lda, ints + 4 * rows, alpha, mat.ctypes.data, lda,
+               z.ctypes.data, one, alpha + 8, work.ctypes.data, one)
 
 
 @njit
