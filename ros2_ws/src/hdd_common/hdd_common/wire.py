@@ -198,6 +198,7 @@ class Codec:
         self.frame = namedtuple(ros_type.rsplit('/', 1)[-1] + 'Frame', names)
         self._body = body
         self._fixed = self._compile_fixed()
+        self._tail = self._compile_tail()
 
     def _compile_fixed(self) -> struct.Struct | None:
         """One struct for a sample with ``frame_id == ''`` and scalar fields only."""
@@ -211,16 +212,46 @@ class Codec:
             off += pad + size
         return struct.Struct(fmt)
 
+    def _compile_tail(self) -> tuple[struct.Struct, int, str, bytes] | None:
+        """For a header, scalar fields and one trailing sequence of a fixed-size primitive
+        (``NnState``): the struct of everything up to and including the sequence's length
+        (``frame_id == ''``), the number of scalar fields, the element code and the padding
+        before the first element."""
+        if (not self.has_header or not self._body or not self._body[-1][0].endswith('[]')
+                or self._body[-1][0][:-2] not in _PRIMITIVES
+                or any(t not in _PRIMITIVES for t, _ in self._body[:-1])):
+            return None
+        fmt, off = '<iII1s', 13
+        for t, _ in self._body[:-1]:
+            code, size = _PRIMITIVES[t]
+            pad = -off % size
+            fmt += f'{pad}x{code}' if pad else code
+            off += pad + size
+        pad = -off % 4
+        fmt += f'{pad}xI' if pad else 'I'
+        off += pad + 4
+        code, size = _PRIMITIVES[self._body[-1][0][:-2]]
+        return struct.Struct(fmt), len(self._body) - 1, code, b'\x00' * (-off % size)
+
     # -- encoding -----------------------------------------------------------------------------
     def encode(self, *values: Any, frame_id: str = '') -> bytes:
         """Serialized message: ``sec, nanosec`` (with a header), then every field in order.
 
-        The hot path (a header with an empty ``frame_id`` and scalar fields) is one
-        ``struct.pack``.
+        The hot paths (a header with an empty ``frame_id`` and scalar fields, or scalar
+        fields and one trailing sequence of numbers) are one or two ``struct.pack`` calls.
         """
-        if self._fixed is not None and not frame_id:
-            sec, nanosec, *rest = values
-            return ENCAPSULATION_LE + self._fixed.pack(sec, nanosec, 1, b'\x00', *rest)
+        if not frame_id:
+            if self._fixed is not None:
+                sec, nanosec, *rest = values
+                return ENCAPSULATION_LE + self._fixed.pack(sec, nanosec, 1, b'\x00', *rest)
+            if self._tail is not None and len(values) == self._tail[1] + 3:
+                head, n_scalars, code, pad = self._tail
+                seq = values[-1]
+                n = len(seq)
+                return b''.join((ENCAPSULATION_LE,
+                                 head.pack(values[0], values[1], 1, b'\x00',
+                                           *values[2:2 + n_scalars], n),
+                                 pad if n else b'', struct.pack(f'<{n}{code}', *seq)))
         w = _Writer()
         vals = list(values)
         if self.has_header:
