@@ -73,6 +73,18 @@ def test_composed_trace_equals_the_in_process_loop(composed_graph):
     assert run.summary['samples'] == 600 and len(run.summary['run_token']) == 16
 
 
+def test_the_threaded_composition_computes_the_same_trace(composed_graph, monkeypatch,
+                                                         tmp_path):
+    """With ``HDD_COMPOSE_THREADS=1`` (or without greenlet) each node runs in a thread of its
+    own instead of a greenlet of the hub, says so in one line, and computes the same."""
+    monkeypatch.setenv(compose.THREADS_ENV, '1')
+    sc = StepScenario(nn='paper-sim', duration_s=0.02)
+    run = composed_graph(sc)
+    _same(run.trace, simulate(sc), COLUMNS[:-1])
+    err = (tmp_path / 'composed' / 'composed.err').read_text()
+    assert f'nodes in threads ({compose.THREADS_ENV} is set)' in err
+
+
 def test_a_recorded_composed_run_leaves_the_same_bag(ros_domain, tmp_path):
     """The recorder stays a process of its own; its bag of a composed run holds the same
     messages, field for field, as of a distributed run (run id and token apart)."""

@@ -10,9 +10,16 @@ delivers between endpoints of one process without its shared-memory transport (i
 delivery, on by default), so a sample crosses no process boundary and wakes no DDS listener
 thread.
 
-The threads share the GIL; each blocks in its own rcl wait set (which releases it) as it does in
-a process of its own, so the protocol logic is unchanged. The host behaves like
-:class:`hdd_bringup.graph.NodeGraph` does for separate processes:
+The nodes run as greenlets of the host's main thread (:class:`hdd_ros.cooperative.Hub`): a node
+that would block in its wait set parks in the hub, which waits once on every parked node's
+inputs and resumes the ones that have something to do. Fast DDS hands a sample to a reader of
+the same process within the publishing call, so a sample of the loop passes through the three
+nodes without a thread switch, a futex wake-up or a GIL hand-over (each of which costs more
+than a node's Python work). Without ``greenlet``, or with ``HDD_COMPOSE_THREADS=1`` in the
+environment, each node runs in a thread of its own instead, blocking in its own rcl wait set
+(which releases the GIL), and the host says so in one line. Either way the protocol logic is
+the nodes' own. The host behaves like :class:`hdd_bringup.graph.NodeGraph` does for separate
+processes:
 
 * SIGINT/SIGTERM (rclpy's handler, installed once for the process) triggers every node's wait
   set guard and shuts every context down: each node says ``interrupted ...`` in its one line;
@@ -39,10 +46,12 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Mapping, Sequence
 
 from hdd_bringup.processes import NODES, ProcessResult
 from hdd_common.exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from hdd_ros import cooperative
 
 __all__ = ['STATUS_KEY', 'ComposeError', 'compose_command', 'main', 'member_results',
            'parse_members', 'run_members']
@@ -131,6 +140,36 @@ class _Member(threading.Thread):
             self.done = True
 
 
+class _Greenlet:
+    """One node of the process: its module's ``main(args, context)`` as a member of ``hub``."""
+
+    def __init__(self, name: str, args: list[str], entry, hub) -> None:
+        self.name, self.args, self.entry = name, args, entry
+        self.code: int | None = None
+        self.ended_s = float('inf')
+        self.done = False
+        hub.spawn(self._run)
+
+    def _run(self) -> None:
+        from rclpy.context import Context
+
+        try:
+            self.code = self.entry(self.args, context=Context())
+        except KeyboardInterrupt:  # before the node's own handling started
+            self.code = EXIT_INTERRUPTED
+        except BaseException:  # an unexpected error: its traceback, as threading's hook does
+            self.code = EXIT_FAILURE
+            sys.stderr.write(f'Exception in node {self.name}:\n')
+            traceback.print_exc()
+        finally:
+            self.ended_s = time.monotonic()
+            self.done = True
+
+
+THREADS_ENV = 'HDD_COMPOSE_THREADS'
+"""Set to 1: run the composed nodes in threads even where greenlet is installed."""
+
+
 def _gil_watchdog(seconds: float) -> None:
     """faulthandler's C-thread timer over the nodes' teardown (one per process, so the host's,
     not each node's: :func:`hdd_ros.node.shutdown`): after ``seconds`` it dumps every thread's
@@ -148,7 +187,8 @@ def _ignore_signals() -> None:
 
 
 def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str, dict]]:
-    """Run the nodes, each in a thread with a context of its own, until all have ended.
+    """Run the nodes, each with a context of its own (greenlets of one hub, or threads),
+    until all have ended.
 
     Returns
     -------
@@ -157,9 +197,9 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
     status : dict
         Per node ``{'code': int, 'ended_s': float}``.
     """
+    import rclpy
+    from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions, install_signal_handlers
-
-    from hdd_ros.node import GIL_HELD_GRACE_S, SHUTDOWN_GRACE_S
 
     nodes = _nodes()
     entries = {}
@@ -169,9 +209,31 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
     # rclpy's handlers: a signal triggers every node's guard and shuts every context down
     # (then raises KeyboardInterrupt here, in the main thread, through Python's handler).
     install_signal_handlers(SignalHandlerOptions.ALL)
-    threads = [_Member(name, args, entries[name]) for name, args in members]
-    for t in threads:
-        t.start()
+    hub = None
+    if cooperative.AVAILABLE and os.environ.get(THREADS_ENV, '') in ('', '0'):
+        hub_context = Context()
+        rclpy.init(args=[], context=hub_context)
+        hub = cooperative.Hub(hub_context)
+        threads = [_Greenlet(name, args, entries[name], hub) for name, args in members]
+    else:
+        why = cooperative.UNAVAILABLE_REASON or f'{THREADS_ENV} is set'
+        sys.stderr.write(f'{PROG}: nodes in threads ({why})\n')
+        threads = [_Member(name, args, entries[name]) for name, args in members]
+        for t in threads:
+            t.start()
+    try:
+        return _supervise(threads, hub)
+    finally:
+        if hub is not None:
+            hub.close()
+            rclpy.try_shutdown(context=hub_context)
+            hub_context.destroy()
+
+
+def _supervise(threads: Sequence, hub) -> tuple[int, dict[str, dict]]:
+    """:func:`run_members`' loop over its members (threads, or greenlets of ``hub``)."""
+    from hdd_ros.node import GIL_HELD_GRACE_S, SHUTDOWN_GRACE_S
+
     stopping_since: float | None = None
     last_signal = 0.0
     armed = False
@@ -180,7 +242,10 @@ def run_members(members: Sequence[tuple[str, list[str]]]) -> tuple[int, dict[str
             if all(t.done for t in threads):
                 _ignore_signals()
                 break
-            time.sleep(0.02)
+            if hub is not None and hub.alive():
+                hub.run_for(0.02)
+            else:
+                time.sleep(0.02)
             if not armed and any(t.done for t in threads):
                 # the run is ending: the others' teardowns follow within the nodes' own grace
                 armed = True

@@ -27,6 +27,7 @@ from hdd_controller.linear import PidParams
 from hdd_lockstep.reactive import ReactiveNode
 from hdd_ros.node import NodeError, run_node
 from hdd_ros.params import declare_parameters, declare_part
+from hdd_ros.qos import raw_writer
 
 NODE_NAME = 'controller'
 
@@ -74,6 +75,7 @@ class ControllerNode(ReactiveNode):
         (self._pub,) = self.create_peer_topics([topics.U_LINEAR],
                                                topics.CONTROLLER_DESCRIPTION)
         self._pack = wire.CONTROL.encode
+        self._write = raw_writer(self._pub)
         self.get_logger().info(f"{kind} controller, ts_s={self.ts_s!r}: waiting for the "
                                'plant')
 
@@ -87,7 +89,7 @@ class ControllerNode(ReactiveNode):
             u = self.ctrl.update(y_um, d_um)
         except FloatingPointError as exc:
             raise NodeError(str(exc)) from None
-        self._pub.publish(self._pack(sec, nanosec, u))
+        self._write(self._pack(sec, nanosec, u))
 
 
 def main(args: list[str] | None = None, context: Context | None = None) -> int:

@@ -18,7 +18,7 @@ from hdd_common.stamps import stamp_of, step_of, step_to_ns
 from hdd_common.trace import TraceWriter
 from hdd_lockstep.master import LockstepMaster
 from hdd_ros.node import NodeError
-from hdd_ros.qos import create_publisher
+from hdd_ros.qos import create_publisher, raw_writer, reader_check
 
 __all__ = ['PlantLoop']
 
@@ -171,9 +171,10 @@ class PlantLoop:
         plant, sc, ts = self.plant, self.scenario, self.ts_s
         waiter, timeout = self.waiter, self.timeout_s
         i_ul, i_unl, i_ack = self.i_ul, self.i_unl, self.i_ack
-        pub_meas, pub_clock, pub_truth = self.pub_meas, self.pub_clock, self.pub_truth
-        clock_readers = pub_clock.get_subscription_count
-        truth_readers = pub_truth.get_subscription_count
+        pub_meas, pub_clock, pub_truth = (raw_writer(self.pub_meas), raw_writer(self.pub_clock),
+                                          raw_writer(self.pub_truth))
+        clock_readers = reader_check(self.pub_clock)
+        truth_readers = reader_check(self.pub_truth)
         pack_meas, pack_truth, pack_clock = (wire.MEASUREMENT.encode, wire.PLANT_TRUTH.encode,
                                              wire.CLOCK.encode)
         check = self.master.check_mid_run
@@ -193,14 +194,14 @@ class PlantLoop:
             stamp = stamp_of(k, ts)
             y = plant.y_um
             d = demand(k)
-            pub_meas.publish(pack_meas(stamp[0], stamp[1], y, d))
+            pub_meas(pack_meas(stamp[0], stamp[1], y, d))
             # /clock and plant_truth only while a reader is matched: a volatile writer
             # delivers to matched readers only anyway, and the two writes cost the plant
             # about a sixth of its CPU per sample while its peers compute on the same cores.
             if clock_readers():
-                pub_clock.publish(pack_clock(*stamp))
+                pub_clock(pack_clock(*stamp))
             if prev is not None and truth_readers():  # truth(k-1): after the step
-                pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
+                pub_truth(pack_truth(prev[0], prev[1], *truth))
             check(k)
             pivot, velocity = plant.pivot_um, plant.pivot_velocity_um_s
             expected = {i_ul: stamp}
@@ -226,8 +227,8 @@ class PlantLoop:
                                  pivot, velocity)
             prev = stamp
         self.k = sc.n_steps
-        if prev is not None and truth_readers():
-            pub_truth.publish(pack_truth(prev[0], prev[1], *truth))
+        if prev is not None and self.pub_truth.get_subscription_count():
+            pub_truth(pack_truth(prev[0], prev[1], *truth))
 
     def _flush_rows(self) -> None:
         """Write the rows whose nn_state has arrived, in step order."""

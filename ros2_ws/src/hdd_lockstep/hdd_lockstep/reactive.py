@@ -210,6 +210,7 @@ class ReactiveNode(LockstepNode):
                         k += 1
                         sec, nanosec = stamp_of(k, self.ts_s)
                         progressed = True
+                        break  # the next measurement follows this answer: no take for it now
                     else:
                         waiter.ignored[topics.MEASUREMENT.name] += 1
                         if waiter.ignored[topics.MEASUREMENT.name] <= self.WARN_IGNORED:

@@ -36,6 +36,7 @@ from hdd_common.params import (
 from hdd_lockstep.reactive import ReactiveNode
 from hdd_ros.node import NodeError, run_node
 from hdd_ros.params import declare_parameters, declare_part
+from hdd_ros.qos import raw_writer, reader_check
 
 NODE_NAME = 'nn'
 CUSTOM = 'custom'
@@ -125,6 +126,8 @@ class NnNode(ReactiveNode):
             [topics.U_NN, topics.NN_STATE], topics.NN_DESCRIPTION)
         self._pack_u = wire.CONTROL.encode
         self._pack_state = wire.NN_STATE.encode
+        self._write_u, self._write_state = raw_writer(self._pub_u), raw_writer(self._pub_state)
+        self._state_readers = reader_check(self._pub_state)
         n = len(self.nn.weights_v)
         self.get_logger().info(f'{part.title} add-on {label!r}, {n} node{"s" * (n != 1)} '
                                f'({part.label(cfg)}), ts_s={self.ts_s!r}: waiting for the '
@@ -143,9 +146,10 @@ class NnNode(ReactiveNode):
         except Exception as exc:  # noqa: BLE001 - a plug-in's bug ends the run in one line
             raise NodeError(f'add-on {registry.compensator_for(self.config).who} failed at '
                             f'sample {self.samples}: {type(exc).__name__}: {exc}') from None
-        self._pub_u.publish(self._pack_u(sec, nanosec, u_nl))
-        self._pub_state.publish(self._pack_state(sec, nanosec, f_hat,
-                                                 self.nn.weights_v.tolist()))
+        self._write_u(self._pack_u(sec, nanosec, u_nl))
+        if self._state_readers():  # nobody records or collects it: not even encoded
+            self._write_state(self._pack_state(sec, nanosec, f_hat,
+                                               self.nn.weights_v.tolist()))
 
 
 def main(args: list[str] | None = None, context: Context | None = None) -> int:

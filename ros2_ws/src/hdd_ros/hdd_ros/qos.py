@@ -7,6 +7,7 @@ descriptions; every endpoint by its relative name, so a node's namespace moves i
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
@@ -15,7 +16,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from hdd_common import topics
 
 __all__ = ['create_publisher', 'create_subscription', 'latched_qos', 'lockstep_qos',
-           'message_type', 'qos_for']
+           'message_type', 'qos_for', 'raw_writer', 'reader_check']
 
 
 def lockstep_qos(reader: bool = False) -> QoSProfile:
@@ -63,6 +64,46 @@ def create_subscription(node: Node, topic: topics.Topic):
     these nodes)."""
     return node.create_subscription(message_type(topic), topic.relative, _ignore,
                                     qos_for(topic, reader=True), raw=True)
+
+
+def raw_writer(publisher) -> Callable[[bytes], None]:
+    """``publisher``'s write of one serialized message, for the per-sample loops.
+
+    ``Publisher.publish(bytes)`` locks the handle and checks the argument's type before it
+    calls the very same rcl publish of a serialized message; called directly that saves about
+    5 us of a 12-25 us publish. The handle is destroyed only by the thread that publishes (the
+    node's teardown). Anything without an rcl handle (a test double) keeps its ``publish``.
+    """
+    write = getattr(getattr(publisher, 'handle', None), 'publish_raw', None)
+    return write if callable(write) else publisher.publish
+
+
+READER_CHECK_EVERY = 16
+"""Calls between two looks at a publisher's matched readers in :func:`reader_check`."""
+
+
+def reader_check(publisher, every: int = READER_CHECK_EVERY) -> Callable[[], bool]:
+    """A per-sample test whether ``publisher`` has a matched reader, asking rclpy every
+    ``every`` calls (the first call included; 2-5 us a look, against about 0.3 us a call).
+
+    For the optional per-sample topics (``/clock``, ``plant_truth``, ``nn_state``): a
+    volatile writer delivers to matched readers only anyway, and a reader matched mid-run
+    gets its first sample at most ``every`` samples later than it would otherwise, far less
+    than discovery itself takes.
+    """
+    count = publisher.get_subscription_count
+    left = 0
+    matched = False
+
+    def check() -> bool:
+        nonlocal left, matched
+        if left == 0:
+            matched = count() > 0
+            left = every
+        left -= 1
+        return matched
+
+    return check
 
 
 def _ignore(_msg: Any) -> None:

@@ -4,7 +4,9 @@
 decodes it with the topic's codec (:mod:`hdd_common.wire`), pins a subscription to the
 publisher that joined the run and counts everything it does not use; its
 :meth:`InputWaiter.wait_stamped` waits for the message stamped k on several subscriptions.
-The executor rebuilds its wait set on every spin and costs about twice as much.
+The executor rebuilds its wait set on every spin and costs about twice as much. Under a
+:class:`hdd_ros.cooperative.Hub` (nodes composed on one thread) a wait parks the node in the
+hub instead of blocking the thread.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 
 from hdd_common import topics, wire
+from hdd_ros.cooperative import active_hub
 from hdd_ros.take import RawTaker
 
 __all__ = ['InputWaiter', 'LockstepTimeoutError']
@@ -102,6 +105,8 @@ class InputWaiter:
         self._guard = SignalHandlerGuardCondition(node.context)
         self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, node.context.handle)
         self._taker = RawTaker()
+        self._taken = self._taken_parked = 0  # messages taken (a hub's progress test)
+        self._entities: dict[tuple[int, ...], Any] = {}  # a hub's view of each index set
         self._last = -1
         self.pins: dict[int, bytes] = {}
         self.ignored = dict.fromkeys(self.names, 0)
@@ -127,7 +132,10 @@ class InputWaiter:
 
     def take_raw(self, i: int) -> tuple[bytes, bytes] | None:
         """``(serialized message, publisher GID)`` from subscription ``i``, or None."""
-        return self._taker.take(self._pointers[i])
+        r = self._taker.take(self._pointers[i])
+        if r is not None:
+            self._taken += 1
+        return r
 
     def take(self, i: int) -> tuple[Any, bytes] | None:
         """``(frame, publisher GID)`` of the next message of subscription ``i`` that is from
@@ -136,6 +144,7 @@ class InputWaiter:
         name = self.names[i]
         pin = self.pins.get(i)
         while (r := self._taker.take(self._pointers[i])) is not None:
+            self._taken += 1
             buf, gid = r
             if pin is not None and gid != pin:
                 self.foreign[name] += 1
@@ -171,17 +180,34 @@ class InputWaiter:
         ExternalShutdownException
             On SIGINT/SIGTERM (rclpy's handler triggers the guard and shuts the context down).
         """
-        ws = self._ws
-        ws.clear_entities()
         idx = (list(only) if only is not None
                else [*self._active, *(i for i in include if i in self._passive)])
-        for i in idx:
-            ws.add_subscription(self._handles[i])
-        ws.add_guard_condition(self._guard.handle)
-        ws.wait(max(0, int(timeout_s * 1e9)))
-        if ws.get_ready_entities('guard_condition') or not self._context.ok():
+        hub = active_hub()
+        if hub is not None:  # composed on one thread: the other nodes run meanwhile
+            # (a signal fires the guard of every parked node: no context check needed)
+            key = tuple(idx)
+            entities = self._entities.get(key)
+            if entities is None:
+                entities = self._entities[key] = hub.entities(
+                    [self._handles[i] for i in idx], [self._pointers[i] for i in idx],
+                    self._guard.handle)
+            progressed = self._taken != self._taken_parked
+            self._taken_parked = self._taken
+            ready, fired = hub.park(entities, timeout_s, progressed)
+            if fired:
+                raise ExternalShutdownException()
+            return [i for i in idx if self._pointers[i] in ready]
+        else:
+            ws = self._ws
+            ws.clear_entities()
+            for i in idx:
+                ws.add_subscription(self._handles[i])
+            ws.add_guard_condition(self._guard.handle)
+            ws.wait(max(0, int(timeout_s * 1e9)))
+            fired = bool(ws.get_ready_entities('guard_condition'))
+            ready = ws.get_ready_entities('subscription')
+        if fired or not self._context.ok():
             raise ExternalShutdownException()
-        ready = ws.get_ready_entities('subscription')
         return [i for i in idx if self._pointers[i] in ready]
 
     def wait_stamped(self, expected: Mapping[int, tuple[int, int]], timeout_s: float,
@@ -246,7 +272,10 @@ class InputWaiter:
 
     def _drain(self, i: int, stamp: tuple[int, int] | None, got: dict,
                on_message: Callable[[int, Any], None] | None) -> None:
-        """Take every message of subscription ``i``; keep the one stamped ``stamp``."""
+        """Take the messages of subscription ``i`` up to the one stamped ``stamp`` (kept), or
+        every message (``stamp`` None). Whatever follows the awaited message stays queued for
+        the next wait: in the lockstep nothing does, and one take that finds nothing is the
+        commonest cost of a sample otherwise."""
         name = self.names[i]
         while (r := self.take(i)) is not None:
             f = r[0]
@@ -262,6 +291,7 @@ class InputWaiter:
                     on_message(i, f)
             elif f.sec == stamp[0] and f.nanosec == stamp[1] and i not in got:
                 got[i] = f
+                return
             else:
                 self.ignored[name] += 1
 
