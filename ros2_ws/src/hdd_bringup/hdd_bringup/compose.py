@@ -1,7 +1,7 @@
 """Several nodes of the graph in one process: the composed graph.
 
 ``python -m hdd_bringup.compose --node plant ARGS --node controller ARGS --node nn ARGS`` runs
-each named node (:data:`hdd_bringup.processes.NODES`) in a thread of its own, each with its own
+each named node (:data:`hdd_bringup.processes.NODES`) in this one process, each with its own
 rclpy context initialised from its own ``ARGS`` (``--ros-args`` with its parameter files,
 ``-p`` overrides and namespace): every node keeps its name, parameters, topics, description,
 DDS participant, run token and pairing, and runs exactly the code it runs as a process of its
