@@ -79,21 +79,22 @@ class _Plant:
 _NO_SEQ = np.zeros((1, 1))
 
 
-def _peng_plant(run_params, mats: np.ndarray, mat_idx: np.ndarray) -> _Plant:
+def _peng_plant(run_params, drive_laws, mats: np.ndarray, mat_idx: np.ndarray) -> _Plant:
     """Kernel arguments of Peng plants that share ts_s, substeps and the disturbance switch
     (``run_params``: one PlantParams per run, each with its own gain, bias and friction
-    levels; ``mats[mat_idx[i]]``: run i's G_r matrix)."""
+    levels; ``mats[mat_idx[i]]`` and ``drive_laws[mat_idx[i]]``: run i's G_r matrix and its
+    drive's :class:`~hdd_plant.peng.PivotLaw`, the ones the scalar plants computed)."""
     p0 = run_params[0]
     for p in run_params[1:]:
         for name in ('ts_s', 'substeps', 'disturbance'):
             if getattr(p, name) != getattr(p0, name):
                 raise TypeError(f'runs of several {name} in one batch have no kernel')
-    rows: dict = {}  # one law row per distinct drive (PlantParams.law() validates: 0.3 ms)
-    for p in run_params:
-        if p not in rows:
-            rows[p] = law_row(p.law(), p.gain_um_s2_per_v)
-    laws = np.stack([rows[p] for p in run_params])
-    law = p0.law()
+    rows: dict[int, np.ndarray] = {}  # one law row per drive
+    for p, d in zip(run_params, mat_idx.tolist(), strict=True):
+        if d not in rows:
+            rows[d] = law_row(drive_laws[d], p.gain_um_s2_per_v)
+    laws = np.stack([rows[d] for d in mat_idx.tolist()])
+    law = drive_laws[int(mat_idx[0])]
     n = int(p0.substeps)
     ts = float(p0.ts_s)
     return _Plant(PENG, n, ts / n, ts, 0, 0.0, 0, 0.0, 0.0, mats.shape[1] - 1, mats, mat_idx,
@@ -105,7 +106,8 @@ def _plant_of_scalar(plant, n_steps: int) -> _Plant:
     from hdd_plant.spinstand import SpinStandPlant
 
     if type(plant) is VcmPlant:
-        return _peng_plant([plant.params], plant._mat[None], np.zeros(1, dtype=np.int64))
+        return _peng_plant([plant.params], [plant._law], plant._mat[None],
+                           np.zeros(1, dtype=np.int64))
     if type(plant) is SpinStandPlant:
         from hdd_plant.spinstand import SpinDisk
 
@@ -124,9 +126,11 @@ def _plant_of_batch(plant) -> _Plant:
     from hdd_plant.kernels import LAW_FIELDS
 
     if isinstance(plant, BatchVcmPlant) and type(plant).step is BatchVcmPlant.step:
-        # One G_r matrix per distinct drive: its scratch scalar plant's (the batch's own).
+        # One G_r matrix and pivot law per distinct drive: its scratch scalar plant's (the
+        # batch's own; PlantParams.law() validates, 0.3 ms a drive, so it is not redone here).
         mats = np.stack([sc._mat for sc in plant._scalars])
-        return _peng_plant(plant.run_params, mats, np.asarray(plant._drive, dtype=np.int64))
+        return _peng_plant(plant.run_params, [sc._law for sc in plant._scalars], mats,
+                           np.asarray(plant._drive, dtype=np.int64))
     if type(plant) is BatchSpinStand:
         law = plant._law
         n = plant.n_runs
