@@ -173,7 +173,9 @@ class InputWaiter:
         Returns
         -------
         list of int
-            Indices of the subscriptions with data.
+            Indices of the subscriptions with data (empty at the timeout). Under a
+            :class:`~hdd_ros.cooperative.Hub` they are the ones to take from: one resumed on
+            speculation may find nothing, so callers take until nothing is left.
 
         Raises
         ------
@@ -197,17 +199,15 @@ class InputWaiter:
             if fired:
                 raise ExternalShutdownException()
             return [i for i in idx if self._pointers[i] in ready]
-        else:
-            ws = self._ws
-            ws.clear_entities()
-            for i in idx:
-                ws.add_subscription(self._handles[i])
-            ws.add_guard_condition(self._guard.handle)
-            ws.wait(max(0, int(timeout_s * 1e9)))
-            fired = bool(ws.get_ready_entities('guard_condition'))
-            ready = ws.get_ready_entities('subscription')
-        if fired or not self._context.ok():
+        ws = self._ws
+        ws.clear_entities()
+        for i in idx:
+            ws.add_subscription(self._handles[i])
+        ws.add_guard_condition(self._guard.handle)
+        ws.wait(max(0, int(timeout_s * 1e9)))
+        if ws.get_ready_entities('guard_condition') or not self._context.ok():
             raise ExternalShutdownException()
+        ready = ws.get_ready_entities('subscription')
         return [i for i in idx if self._pointers[i] in ready]
 
     def wait_stamped(self, expected: Mapping[int, tuple[int, int]], timeout_s: float,
