@@ -171,6 +171,18 @@ class _Reader:
         return s
 
 
+def _scalars_format(fields: Sequence[tuple[str, str]]) -> tuple[str, int]:
+    """``struct`` format of a header with an empty ``frame_id`` and the scalar ``fields``
+    after it, CDR-aligned, and the offset where it ends (from the encapsulation's end)."""
+    fmt, off = '<iII1s', 13  # sec, nanosec, len(frame_id) = 1, its NUL
+    for t, _ in fields:
+        code, size = _PRIMITIVES[t]
+        pad = -off % size
+        fmt += f'{pad}x{code}' if pad else code
+        off += pad + size
+    return fmt, off
+
+
 class Codec:
     """Encoder and decoder of one message type.
 
@@ -204,13 +216,7 @@ class Codec:
         """One struct for a sample with ``frame_id == ''`` and scalar fields only."""
         if not self.has_header or any(t not in _PRIMITIVES for t, _ in self._body):
             return None
-        fmt, off = '<iII1s', 13  # sec, nanosec, len(frame_id) = 1, its NUL
-        for t, _ in self._body:
-            code, size = _PRIMITIVES[t]
-            pad = -off % size
-            fmt += f'{pad}x{code}' if pad else code
-            off += pad + size
-        return struct.Struct(fmt)
+        return struct.Struct(_scalars_format(self._body)[0])
 
     def _compile_tail(self) -> tuple[struct.Struct, int, str, bytes] | None:
         """For a header, scalar fields and one trailing sequence of a fixed-size primitive
@@ -221,12 +227,7 @@ class Codec:
                 or self._body[-1][0][:-2] not in _PRIMITIVES
                 or any(t not in _PRIMITIVES for t, _ in self._body[:-1])):
             return None
-        fmt, off = '<iII1s', 13
-        for t, _ in self._body[:-1]:
-            code, size = _PRIMITIVES[t]
-            pad = -off % size
-            fmt += f'{pad}x{code}' if pad else code
-            off += pad + size
+        fmt, off = _scalars_format(self._body[:-1])
         pad = -off % 4
         fmt += f'{pad}xI' if pad else 'I'
         off += pad + 4

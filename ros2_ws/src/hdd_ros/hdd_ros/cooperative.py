@@ -8,11 +8,13 @@ the next node's input is there already. A :class:`Hub` therefore runs the nodes 
 of one thread: a node that would block in :meth:`hdd_ros.waiter.InputWaiter.wait` *parks*
 instead (:meth:`Hub.park`), and the hub waits once, on every parked node's subscriptions and
 signal guard together, then resumes each node whose inputs (or guard, or deadline) are ready.
-The nodes run exactly the code they run as processes; only the place where they block moves.
+In the lockstep the hub need not even wait: it resumes a node on speculation once another has
+made progress (:class:`Hub`). The nodes run exactly the code they run as processes; only the
+place where they block moves.
 
-Every node keeps its own context, participant and wait-set semantics: a parked node is resumed
-with the subscriptions of its own that are ready and whether its guard fired, as its own wait
-set would report them, or with nothing at its deadline. The hub's wait set belongs to a context
+Every node keeps its own context and participant: a parked node is resumed with subscriptions
+of its own to take from (the ready ones after a wait, its first one on speculation) and
+whether its guard fired, or with nothing at its deadline. The hub's wait set belongs to a context
 of its own (no node, so no DDS participant), which rclpy's SIGINT/SIGTERM handler shuts down
 with the others: the hub then resumes every parked node, whose wait raises
 ``ExternalShutdownException`` as it would in a process of its own.

@@ -89,12 +89,13 @@ def _peng_plant(run_params, drive_laws, mats: np.ndarray, mat_idx: np.ndarray) -
         for name in ('ts_s', 'substeps', 'disturbance'):
             if getattr(p, name) != getattr(p0, name):
                 raise TypeError(f'runs of several {name} in one batch have no kernel')
+    drives = mat_idx.tolist()
     rows: dict[int, np.ndarray] = {}  # one law row per drive
-    for p, d in zip(run_params, mat_idx.tolist(), strict=True):
+    for p, d in zip(run_params, drives, strict=True):
         if d not in rows:
             rows[d] = law_row(drive_laws[d], p.gain_um_s2_per_v)
-    laws = np.stack([rows[d] for d in mat_idx.tolist()])
-    law = drive_laws[int(mat_idx[0])]
+    laws = np.stack([rows[d] for d in drives])
+    law = drive_laws[drives[0]]
     n = int(p0.substeps)
     ts = float(p0.ts_s)
     return _Plant(PENG, n, ts / n, ts, 0, 0.0, 0, 0.0, 0.0, mats.shape[1] - 1, mats, mat_idx,
