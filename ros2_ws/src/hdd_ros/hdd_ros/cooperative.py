@@ -2,22 +2,23 @@
 
 In a composed process (:mod:`hdd_bringup.compose`) every node would otherwise block in a thread
 of its own: each sample then costs a futex wake-up and a GIL hand-over per delivery, several
-times the Python work itself. Fast DDS delivers between endpoints of one process synchronously
-(the publishing call puts the sample into the reader's history), so when one node publishes,
-the next node's input is there already. A :class:`Hub` therefore runs the nodes as greenlets
-of one thread: a node that would block in :meth:`hdd_ros.waiter.InputWaiter.wait` *parks*
-instead (:meth:`Hub.park`), and the hub waits once, on every parked node's subscriptions and
-signal guard together, then resumes each node whose inputs (or guard, or deadline) are ready.
-In the lockstep the hub need not even wait: it resumes a node on speculation once another has
-made progress (:class:`Hub`). The nodes run exactly the code they run as processes; only the
-place where they block moves.
+times the Python work itself. A :class:`Hub` therefore runs the nodes as greenlets of one
+thread: a node that would block in :meth:`hdd_ros.waiter.InputWaiter.wait` *parks* instead
+(:meth:`Hub.park`), and the hub resumes it when its input is there. The nodes' per-sample
+topics go through the hub's intra-process bus (:class:`hdd_ros.local.LocalBus`): a message
+published by one node is in the next node's local queue at once, so in the lockstep a sample
+passes through the nodes without a wait. What comes from other processes (a recorder's
+acknowledgement, the latched topics, a stranger's messages) is seen by one rcl wait on every
+parked node's subscriptions and signal guard together, made whenever no node can go on from
+the bus and every :attr:`Hub.WAIT_EVERY` rounds in any case. The nodes run exactly the code
+they run as processes; only the place where they block, and the transport between them,
+move.
 
 Every node keeps its own context and participant: a parked node is resumed with subscriptions
-of its own to take from (the ready ones after a wait, its first one on speculation) and
-whether its guard fired, or with nothing at its deadline. The hub's wait set belongs to a context
-of its own (no node, so no DDS participant), which rclpy's SIGINT/SIGTERM handler shuts down
-with the others: the hub then resumes every parked node, whose wait raises
-``ExternalShutdownException`` as it would in a process of its own.
+of its own to take from and whether its guard fired, or with nothing at its deadline. The
+hub's wait set belongs to a context of its own (no node, so no DDS participant), which rclpy's
+SIGINT/SIGTERM handler shuts down with the others: the hub then resumes every parked node,
+whose wait raises ``ExternalShutdownException`` as it would in a process of its own.
 
 ``greenlet`` is optional: without it :data:`AVAILABLE` is False and the composed process runs
 its nodes in threads.
@@ -31,6 +32,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+from hdd_ros.local import LocalBus
 
 try:
     import greenlet
@@ -53,15 +56,24 @@ def active_hub() -> Hub | None:
 
 
 class _Entities:
-    """What a member waits on: subscription handles, their pointers, its guard (handle and
-    pointer) and the first pointer alone (the guess); made once per index set."""
+    """What a member waits on: subscription handles and pointers, the local queues of those
+    that go through the hub's bus (with their pointers) and its guard (handle and pointer);
+    made once per index set."""
 
-    __slots__ = ('first', 'guard', 'guard_pointer', 'handles', 'pointers')
+    __slots__ = ('bus_pointers', 'guard', 'guard_pointer', 'handles', 'local', 'pointers',
+                 'queues')
 
-    def __init__(self, handles, pointers, guard) -> None:
+    def __init__(self, handles, pointers, guard, queues) -> None:
         self.handles, self.pointers = tuple(handles), frozenset(pointers)
-        self.first = frozenset(pointers[:1])
+        self.local = tuple((p, q) for p, q in zip(pointers, queues, strict=True)
+                           if q is not None)
+        self.queues = tuple(q for _, q in self.local)
+        self.bus_pointers = frozenset(p for p, _ in self.local)
         self.guard, self.guard_pointer = guard, guard.pointer
+
+    def ready(self, dds_ready: set[int]) -> frozenset[int]:
+        """Pointers of the bus subscriptions with a local message or a DDS one reported."""
+        return frozenset(p for p, q in self.local if q or p in dds_ready)
 
 
 class Hub:
@@ -69,29 +81,40 @@ class Hub:
 
     Two ways to resume a parked member:
 
-    * **after a wait**: one rcl wait on every parked member's subscriptions and guards; each
-      member with a ready subscription, a fired guard or a passed deadline is resumed with
-      what its own wait set would have reported;
-    * **on speculation**: a member that parked before another one *made progress* (took a
-      message, then parked again or finished) is resumed at once, as if the first of its
-      subscriptions had data, without a wait. In the lockstep that is exactly what happened:
-      the plant's measurement is in the peers' readers when they are resumed, their outputs in
-      the plant's, so a sample passes through the nodes with no wait at all. A wrong guess
-      costs the member one take that finds nothing (a few us, against about 20 us for a
-      wait) and parks it again, without progress, so no member is resumed twice on one
-      guess and a graph that waits for another process (a recorder's ack) falls back to waits.
+    * **from the bus** (:class:`hdd_ros.local.LocalBus`, :attr:`bus`): a member whose local
+      queues hold a message (published by another member) is resumed without a wait, as its
+      own wait set would have reported it; in the lockstep a sample passes through the nodes
+      that way;
+    * **after a wait**: when no member can go on from the bus, and every
+      :data:`WAIT_EVERY` rounds even if one can, one rcl wait on every parked member's
+      subscriptions and guards resumes each member with a ready subscription, a fired guard
+      or a passed deadline. That wait is what sees a message from another process (a
+      recorder's acknowledgement, a stranger's publisher: :attr:`LocalBus.dds_ready`) and a
+      signal.
 
     The callers treat a reported subscription as one to *try* (:meth:`InputWaiter.wait`'s
-    callers take until nothing is left); a signal is noticed at the next wait, or by a take
-    or publish that fails on the shut-down context, which the nodes already report as an
-    interruption.
+    callers take until nothing is left). A signal also shuts every context down, so a take or
+    publish of a member that runs from the bus fails meanwhile, which the nodes already
+    report as an interruption.
 
     Parameters
     ----------
     context : rclpy.context.Context
         An initialised context of the hub's own (no node needed): its wait set waits on every
         parked node's subscriptions and guards. Its shutdown (a signal) resumes every node.
+
+    Attributes
+    ----------
+    bus : hdd_ros.local.LocalBus
+        The intra-process delivery of the members' endpoints (made while they run under the
+        hub: :func:`active_hub`).
+    waits : int
+        rcl waits so far.
+    rounds : int
+        Scheduling rounds so far (resumptions from the bus and waits).
     """
+
+    WAIT_EVERY = 16
 
     def __init__(self, context: Any) -> None:
         if greenlet is None:
@@ -99,13 +122,12 @@ class Hub:
         self._context = context
         self._root = greenlet.getcurrent()
         self._members: list[Any] = []
-        # member -> (what it waits on, its deadline, the epoch it parked at)
-        self._parked: dict[Any, tuple[_Entities, float, int]] = {}
+        self._parked: dict[Any, tuple[_Entities, float]] = {}  # member -> (entities, deadline)
         self._ws = None
         self._ws_size = (-1, -1)
-        self._epoch = 0  # progress events: a member took something before it parked again
+        self.bus = LocalBus()
         self.waits = 0
-        self.guesses = 0
+        self.rounds = 0
 
     def spawn(self, run: Callable[[], Any]) -> Any:
         """A new member running ``run()``; it starts at the next :meth:`run_for`. Returns its
@@ -117,31 +139,30 @@ class Hub:
         return g
 
     @staticmethod
-    def entities(handles: Sequence[Any], pointers: Sequence[int], guard: Any) -> _Entities:
+    def entities(handles: Sequence[Any], pointers: Sequence[int], guard: Any,
+                 queues: Sequence[Any] | None = None) -> _Entities:
         """The argument of :meth:`park` for these subscription ``handles`` (their
-        ``pointers``, in order) and ``guard`` (a guard-condition handle); keep and reuse it."""
-        return _Entities(handles, pointers, guard)
+        ``pointers``, in order), their local ``queues`` (None for one not on the bus; default
+        none on it) and ``guard`` (a guard-condition handle); keep and reuse it."""
+        return _Entities(handles, pointers, guard,
+                         [None] * len(pointers) if queues is None else queues)
 
-    def park(self, entities: _Entities, timeout_s: float,
-             progressed: bool = True) -> tuple[frozenset[int], bool]:
+    def park(self, entities: _Entities, timeout_s: float) -> tuple[frozenset[int], bool]:
         """Block the calling member until one of its subscriptions (``entities``) has data,
         its guard fired (a signal fires every node's) or ``timeout_s`` passed; the other
-        members run meanwhile. ``progressed``: the member took a message since it last parked.
+        members run meanwhile.
 
         Returns
         -------
         ready : frozenset of int
-            Pointers of the subscriptions to take from (ready after a wait, or the first one
-            on speculation); empty at the deadline.
+            Pointers of the subscriptions to take from; empty at the deadline.
         guard_fired : bool
         """
         me = greenlet.getcurrent()
         if getattr(me, 'hdd_hub', None) is not self:
             raise RuntimeError('Hub.park called outside a member of this hub')
-        if progressed:
-            self._epoch += 1
         self._parked[me] = (entities, time.monotonic() + max(0.0, timeout_s)
-                            if math.isfinite(timeout_s) else math.inf, self._epoch)
+                            if math.isfinite(timeout_s) else math.inf)
         return self._root.switch()
 
     def alive(self) -> bool:
@@ -151,44 +172,44 @@ class Hub:
     def run_for(self, seconds: float) -> None:
         """Schedule the members for about ``seconds`` (less once every member finished).
 
-        New members start first; then, round by round, the members to resume on speculation
-        (class docstring) are resumed in the order they were spawned, or, when there are none,
-        one wait (at most until the earliest deadline, or the end of ``seconds``) resumes each
-        member with something to do.
+        New members start first; then, round by round, the members that can go on from the
+        bus are resumed in the order they were spawned, or, when there are none (or every
+        :data:`WAIT_EVERY` rounds), one wait (at most until the earliest deadline, or the end
+        of ``seconds``; none if a member can go on) resumes each member with something to do.
         """
         end = time.monotonic() + seconds
         for g in self._members:
             if not g.dead and not g and g not in self._parked:  # not started yet
                 g.switch()
-                self._epoch += 1
         parked = self._parked
         members = self._members
+        dds_ready = self.bus.dds_ready
         while parked:
             now = time.monotonic()
             if now >= end:
                 return
-            epoch = self._epoch
-            guesses = [g for g in members if g in parked and parked[g][2] < epoch]
-            if guesses and (self.guesses & 31 or self._context.ok()):
-                self.guesses += 1
-                for g in guesses:
-                    e, deadline, _ = parked.pop(g)
-                    g.switch((e.first if now < deadline else frozenset(), False))
-                    if g.dead:
-                        self._epoch += 1
+            self.rounds += 1
+            runnable = [g for g in members if g in parked and (
+                any(parked[g][0].queues)
+                or (dds_ready and not dds_ready.isdisjoint(parked[g][0].bus_pointers)))]
+            if runnable and self.rounds % self.WAIT_EVERY:
+                for g in runnable:
+                    e = parked.pop(g)[0]
+                    g.switch((e.ready(dds_ready), False))
                 continue
-            ready, fired = self._wait(min(end, min(p[1] for p in parked.values())) - now)
+            timeout = 0.0 if runnable else min(end, min(p[1] for p in parked.values())) - now
+            ready, fired = self._wait(timeout)
             now = time.monotonic()
             self.waits += 1
             for g in [g for g in members if g in parked]:
-                e, deadline, _ = parked[g]
-                mine = e.pointers & ready
+                e, deadline = parked[g]
+                if ready:
+                    dds_ready |= ready & e.bus_pointers
+                mine = (e.pointers - e.bus_pointers) & ready | e.ready(dds_ready)
                 guard = e.guard_pointer in fired
                 if mine or guard or now >= deadline:
                     del parked[g]
                     g.switch((mine, guard))
-                    if g.dead:
-                        self._epoch += 1
 
     def _wait(self, timeout_s: float) -> tuple[frozenset[int], set[int]]:
         """One rcl wait on every parked member's subscriptions and guards.

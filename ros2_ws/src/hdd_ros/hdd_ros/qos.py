@@ -14,6 +14,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from hdd_common import topics
+from hdd_ros.cooperative import active_hub
+from hdd_ros.local import BusPublisher, LocalBus
 
 __all__ = ['create_publisher', 'create_subscription', 'latched_qos', 'lockstep_qos',
            'message_type', 'qos_for', 'raw_writer', 'reader_check']
@@ -55,8 +57,15 @@ def message_type(topic: topics.Topic) -> type:
 
 def create_publisher(node: Node, topic: topics.Topic):
     """A publisher of ``topic`` with its message class and QoS, by its relative name (so a
-    node's namespace, ``-r __ns:=/drive1``, moves it)."""
-    return node.create_publisher(message_type(topic), topic.relative, qos_for(topic))
+    node's namespace, ``-r __ns:=/drive1``, moves it). Made by a node composed under a hub,
+    a per-sample topic's publisher writes through the hub's bus (:mod:`hdd_ros.local`)."""
+    hub = active_hub()
+    if hub is None or not LocalBus.eligible(topic):
+        return node.create_publisher(message_type(topic), topic.relative, qos_for(topic))
+    pub = node.create_publisher(message_type(topic), topic.relative, qos_for(topic),
+                                publisher_class=BusPublisher)
+    pub.attach(hub.bus, node)
+    return pub
 
 
 def create_subscription(node: Node, topic: topics.Topic):
@@ -74,6 +83,9 @@ def raw_writer(publisher) -> Callable[[bytes], None]:
     5 us of a 12-25 us publish. The handle is destroyed only by the thread that publishes (the
     node's teardown). Anything without an rcl handle (a test double) keeps its ``publish``.
     """
+    bus_write = getattr(publisher, 'bus_write', None)
+    if bus_write is not None:
+        return bus_write
     write = getattr(getattr(publisher, 'handle', None), 'publish_raw', None)
     return write if callable(write) else publisher.publish
 
@@ -92,13 +104,14 @@ def reader_check(publisher, every: int = READER_CHECK_EVERY) -> Callable[[], boo
     than discovery itself takes.
     """
     count = publisher.get_subscription_count
+    local = getattr(publisher, 'local_readers', ())  # a bus publisher's local queues
     left = 0
     matched = False
 
     def check() -> bool:
         nonlocal left, matched
         if left == 0:
-            matched = count() > 0
+            matched = bool(local) or count() > 0
             left = every
         left -= 1
         return matched

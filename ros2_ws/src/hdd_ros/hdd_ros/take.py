@@ -11,7 +11,7 @@ import ctypes
 import os
 import sys
 
-__all__ = ['GID_SIZE', 'RawTaker', 'participant']
+__all__ = ['GID_SIZE', 'RawTaker', 'participant', 'publisher_gid']
 
 
 class _Allocator(ctypes.Structure):
@@ -54,6 +54,7 @@ def _cdll(name: str) -> ctypes.CDLL:
 
 
 _RCL = None
+_GID_OF = None
 
 
 def _rcl():
@@ -115,6 +116,25 @@ class RawTaker:
             self._rcutils.rcutils_uint8_array_fini(self._buf_ref)
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
+
+
+def publisher_gid(publisher) -> bytes:
+    """The GID of ``publisher`` (an rclpy ``Publisher``): the one a subscription's take reports
+    for its messages (``rmw_get_gid_for_publisher``)."""
+    global _GID_OF
+    if _GID_OF is None:
+        rcl = rmw = _cdll('librcl.so')  # rmw's symbols through rcl's own dependencies
+        handle_of = rcl.rcl_publisher_get_rmw_handle
+        handle_of.argtypes, handle_of.restype = [ctypes.c_void_p], ctypes.c_void_p
+        gid_of = rmw.rmw_get_gid_for_publisher
+        gid_of.argtypes, gid_of.restype = [ctypes.c_void_p, ctypes.POINTER(_Gid)], ctypes.c_int
+        _GID_OF = (handle_of, gid_of)
+    handle_of, gid_of = _GID_OF
+    rmw_publisher = handle_of(publisher.handle.pointer)
+    gid = _Gid()
+    if not rmw_publisher or gid_of(rmw_publisher, ctypes.byref(gid)) != _RCL_RET_OK:
+        raise RuntimeError(f'no GID for the publisher of {publisher.topic_name}')
+    return bytes(gid.data)
 
 
 def participant(gid: bytes) -> bytes:

@@ -6,7 +6,8 @@ publisher that joined the run and counts everything it does not use; its
 :meth:`InputWaiter.wait_stamped` waits for the message stamped k on several subscriptions.
 The executor rebuilds its wait set on every spin and costs about twice as much. Under a
 :class:`hdd_ros.cooperative.Hub` (nodes composed on one thread) a wait parks the node in the
-hub instead of blocking the thread.
+hub instead of blocking the thread, and the per-sample topics come through the hub's
+intra-process bus (:mod:`hdd_ros.local`).
 """
 
 from __future__ import annotations
@@ -105,8 +106,15 @@ class InputWaiter:
         self._guard = SignalHandlerGuardCondition(node.context)
         self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, node.context.handle)
         self._taker = RawTaker()
-        self._taken = self._taken_parked = 0  # messages taken (a hub's progress test)
         self._entities: dict[tuple[int, ...], Any] = {}  # a hub's view of each index set
+        # Composed under a hub: the per-sample topics come through its bus (hdd_ros.local).
+        hub = active_hub()
+        bus = hub.bus if hub is not None else None
+        self._local = [bus.subscribe(node, sub) if bus is not None and bus.eligible(t)
+                       else None for t, sub in subscriptions]
+        self._owners = [bus.owners(node, sub) if q is not None else None
+                        for q, (_, sub) in zip(self._local, subscriptions, strict=True)]
+        self._dds_ready = bus.dds_ready if bus is not None else set()
         self._last = -1
         self.pins: dict[int, bytes] = {}
         self.ignored = dict.fromkeys(self.names, 0)
@@ -131,11 +139,21 @@ class InputWaiter:
                 'malformed': dict(self.malformed)}
 
     def take_raw(self, i: int) -> tuple[bytes, bytes] | None:
-        """``(serialized message, publisher GID)`` from subscription ``i``, or None."""
-        r = self._taker.take(self._pointers[i])
-        if r is not None:
-            self._taken += 1
-        return r
+        """``(serialized message, publisher GID)`` from subscription ``i``, or None.
+
+        On a hub's bus the messages of other processes come first (when a wait reported
+        them; DDS copies of local messages are dropped), then the local ones."""
+        q = self._local[i]
+        if q is None:
+            return self._taker.take(self._pointers[i])
+        pointer = self._pointers[i]
+        if pointer in self._dds_ready:
+            owners = self._owners[i]
+            while (r := self._taker.take(pointer)) is not None:
+                if r[1] not in owners:
+                    return r
+            self._dds_ready.discard(pointer)
+        return q.popleft() if q else None
 
     def take(self, i: int) -> tuple[Any, bytes] | None:
         """``(frame, publisher GID)`` of the next message of subscription ``i`` that is from
@@ -143,8 +161,7 @@ class InputWaiter:
         else taken on the way is counted."""
         name = self.names[i]
         pin = self.pins.get(i)
-        while (r := self._taker.take(self._pointers[i])) is not None:
-            self._taken += 1
+        while (r := self.take_raw(i)) is not None:
             buf, gid = r
             if pin is not None and gid != pin:
                 self.foreign[name] += 1
@@ -174,8 +191,8 @@ class InputWaiter:
         -------
         list of int
             Indices of the subscriptions with data (empty at the timeout). Under a
-            :class:`~hdd_ros.cooperative.Hub` they are the ones to take from: one resumed on
-            speculation may find nothing, so callers take until nothing is left.
+            :class:`~hdd_ros.cooperative.Hub` they are the ones to take from (their local
+            queue or their DDS history); callers take until nothing is left.
 
         Raises
         ------
@@ -192,10 +209,8 @@ class InputWaiter:
             if entities is None:
                 entities = self._entities[key] = hub.entities(
                     [self._handles[i] for i in idx], [self._pointers[i] for i in idx],
-                    self._guard.handle)
-            progressed = self._taken != self._taken_parked
-            self._taken_parked = self._taken
-            ready, fired = hub.park(entities, timeout_s, progressed)
+                    self._guard.handle, [self._local[i] for i in idx])
+            ready, fired = hub.park(entities, timeout_s)
             if fired:
                 raise ExternalShutdownException()
             return [i for i in idx if self._pointers[i] in ready]
