@@ -148,7 +148,8 @@ def clean_env(ros_domain):
 @pytest.fixture
 def composed_graph(ros_domain, tmp_path):
     """Runs one scenario with plant, controller and NN as nodes of one process
-    (``run_scenario(scenario, compose=True, **kw)``, :mod:`hdd_bringup.compose`) on the test's
+    (``run_scenario(scenario, compose=True, **kw)``, :mod:`hdd_bringup.compose`; ``compose``
+    may name some nodes instead) on the test's
     domain, its logs under ``tmp_path / 'composed'``; returns the
     :class:`~hdd_bringup.scenario_run.GraphRun`. Every process is stopped at the end of the
     run, whatever happened."""
@@ -157,5 +158,6 @@ def composed_graph(ros_domain, tmp_path):
     def run(scenario, **kw):
         kw.setdefault('domain_id', ros_domain)
         kw.setdefault('log_dir', tmp_path / 'composed')
-        return run_scenario(scenario, compose=True, **kw)
+        kw.setdefault('compose', True)
+        return run_scenario(scenario, **kw)
     return run

@@ -85,6 +85,20 @@ def test_the_threaded_composition_computes_the_same_trace(composed_graph, monkey
     assert f'nodes in threads ({compose.THREADS_ENV} is set)' in err
 
 
+@pytest.mark.parametrize('members', [('plant', 'controller'), ('controller', 'nn')])
+def test_a_partly_composed_graph_computes_the_same_trace(composed_graph, members):
+    """Two nodes composed, the third a process of its own: the composed ones exchange through
+    the bus and write through DDS for the other process (a reader of another participant),
+    whose messages they take from DDS; the trace is the in-process loop's."""
+    sc = StepScenario(nn='paper-sim', duration_s=0.03)
+    run = composed_graph(sc, compose=members, record_weights=True)
+    _same(run.trace, simulate(sc))
+    assert set(run.result.processes) == {'plant', 'controller', 'nn'}
+    assert all(p.returncode == 0 for p in run.result.processes.values())
+    for kind in ('ignored', 'foreign', 'malformed'):
+        assert set(run.summary[kind].values()) == {0}, (kind, run.summary[kind])
+
+
 def test_a_recorded_composed_run_leaves_the_same_bag(ros_domain, tmp_path):
     """The recorder stays a process of its own; its bag of a composed run holds the same
     messages, field for field, as of a distributed run (run id and token apart)."""

@@ -218,6 +218,24 @@ def test_a_strangers_publisher_beside_the_bus_is_counted_never_applied(hub, bus_
     assert wait_b.ignored == {PING.name: 0} and wait_b.malformed == {PING.name: 0}
 
 
+def test_a_bus_subscription_takes_from_a_matched_publisher_of_another_process(hub, bus_peers,
+                                                                               stranger):
+    """No wait has seen it, yet a take finds the stranger's message: a subscription with a
+    publisher of another participant matched takes from DDS first, as a node process would
+    (the plant's passive ``nn_state`` from an NN process is taken that way)."""
+    pairs, _ = bus_peers
+    (_, wait_a) = pairs[0]
+    evil = create_publisher(stranger, PONG)
+    _wait_matched(evil)
+    evil.publish(_control(3, 7.0))
+    time.sleep(0.2)  # delivered into a's DDS history by now
+    got = []
+    hub.spawn(lambda: got.append(wait_a.take(0)))
+    _run(hub)
+    frame, gid = got[0]
+    assert (frame.u_v, gid) == (7.0, publisher_gid(evil)) and hub.waits == 0
+
+
 def test_a_member_times_out_while_the_other_runs(hub, peers):
     (_write_a, wait_a), (write_b, _wait_b) = peers
     out = {}

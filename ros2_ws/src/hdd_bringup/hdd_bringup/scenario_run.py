@@ -11,12 +11,13 @@ model's scenario, on a :class:`~hdd_bringup.graph.NodeGraph`.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from hdd_bringup.graph import GraphError, GraphResult, NodeGraph, Placement, check_namespace
+from hdd_bringup.processes import NODES
 from hdd_common import registry
 from hdd_common.describe import new_run_id
 from hdd_common.params_yaml import write_params_file
@@ -150,6 +151,14 @@ def load_trace(path: str | Path) -> tuple[Trace, dict]:
     return load_trace_npz(path)
 
 
+def _composed(compose: bool | tuple[str, ...], params: Mapping[str, Any]) -> list[str]:
+    """The nodes of this run (``params``' keys, in order) that ``compose`` puts in one
+    process: all of them for True, none for False, else the named ones that run."""
+    if isinstance(compose, bool):
+        return list(params) if compose else []
+    return [name for name in params if name in compose]
+
+
 def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  timeout_s: float = 10.0, startup_timeout_s: float = 60.0,
                  wall_timeout_s: float | None = None, domain_id: int | None = None,
@@ -159,7 +168,7 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
                  executables: Mapping[str, str | Path] | None = None,
                  run_id: str | None = None, placement: Placement | None = None,
                  controller: str = '', run_token: str | None = None,
-                 namespace: str = '', compose: bool = False) -> GraphRun:
+                 namespace: str = '', compose: bool | Collection[str] = False) -> GraphRun:
     """Run one scenario on the three-process graph and return the trace from the wire.
 
     Parameters
@@ -203,11 +212,13 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     namespace : str
         Run the whole graph under this namespace (``/drive1``; the processes of ``extra``
         must be given it themselves, e.g. ``recorder_command(namespace=...)``).
-    compose : bool
+    compose : bool or collection of str
         Run the nodes in one process (:mod:`hdd_bringup.compose`, named :data:`COMPOSED`),
         each with its own context, parameters and topics; the processes of ``extra`` (a
-        recorder) stay processes of their own. Not with ``executables`` or ``placement``
-        (both place single nodes). ``result`` still reports every node by its name.
+        recorder) stay processes of their own. Names (``('plant', 'controller')``): compose
+        those nodes of the run, the others run as processes. Not with ``executables`` or
+        ``placement`` (both place single nodes). ``result`` still reports every node by its
+        name.
 
     Raises
     ------
@@ -216,6 +227,10 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
     KeyboardInterrupt
         After stopping every process.
     """
+    if compose is not False and not isinstance(compose, bool):
+        compose = tuple(compose)
+        if not compose or any(n not in NODES for n in compose):
+            raise GraphError(f'compose={compose!r}: name nodes among {", ".join(NODES)}')
     if compose and (executables or placement is not None):
         raise GraphError('a composed graph runs its nodes in one process: no per-node '
                          'executables or placement')
@@ -239,11 +254,12 @@ def run_scenario(scenario: Scenario, *, substeps: int | None = None,
         (g.log_dir / 'domain_id').write_text(f'{g.domain_id}\n')
         for name, argv in extra:
             g.start(name, argv)
-        if compose:
+        members = _composed(compose, params)
+        if members:
             g.start_composed(COMPOSED, {name: {'params_files': files[name],
-                                               'namespace': namespace} for name in params})
-        else:
-            for name in params:
+                                               'namespace': namespace} for name in members})
+        for name in params:
+            if name not in members:
                 g.start_node(name, params_files=files[name],
                              executable_path=(executables or {}).get(name),
                              namespace=namespace)

@@ -23,8 +23,10 @@ The bus lives on one thread (the hub's, :mod:`hdd_ros.cooperative`), so it takes
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable
+from time import monotonic
 from typing import Any
 
 from rclpy.publisher import Publisher
@@ -36,7 +38,11 @@ from hdd_ros.take import participant, publisher_gid
 __all__ = ['EXTERNAL_CHECK_EVERY', 'BusPublisher', 'LocalBus']
 
 EXTERNAL_CHECK_EVERY = 16
-"""Writes between two looks at a publisher's matched reader count (2-5 us a look)."""
+"""Writes between two looks at a publisher's matched reader count (2-5 us a look)..."""
+
+EXTERNAL_CHECK_S = 0.005
+"""... or wall seconds since the last look, whichever comes first (a reader that matches
+during the handshake, whose hellos are 50 ms apart, gets the next one)."""
 
 
 class LocalBus:
@@ -91,7 +97,8 @@ class LocalBus:
                ) -> tuple[Callable[[bytes], None], list[deque]]:
         """The write of one serialized message by ``publisher`` (of ``node``): into every local
         queue of its topic, and through DDS while another process may read it (looked at every
-        ``every`` writes, the first included); and the topic's local queues (a live list)."""
+        ``every`` writes, the first included, or :data:`EXTERNAL_CHECK_S`); and the topic's
+        local queues (a live list)."""
         key = self._key(node, publisher.topic_name)
         gid = publisher_gid(publisher)
         self._gids.setdefault(key, set()).add(gid)
@@ -102,20 +109,24 @@ class LocalBus:
         count = publisher.get_subscription_count
         name = publisher.topic_name
         left = 0
+        looked = -math.inf
         seen = (-1, -1)  # (matched readers, generation) of the last look
         external = True
 
         def write(buf: bytes) -> None:
-            nonlocal left, seen, external
+            nonlocal left, looked, seen, external
             item = (buf, gid)
             for q in queues:
                 q.append(item)
-            if left == 0:
-                left = every
+            t = monotonic()
+            if left == 0 or t - looked > EXTERNAL_CHECK_S:
+                left, looked = every, t
                 now = (count(), self._generation)
                 if now != seen:
                     external, sure = self._external(node, name, now[0])
                     seen = now if sure else (-1, -1)
+                    if not sure:
+                        left = 1  # the graph is behind the match: look again next time
             left -= 1
             if external:
                 dds(buf)

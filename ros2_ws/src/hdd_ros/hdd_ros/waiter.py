@@ -25,7 +25,10 @@ from hdd_common import topics, wire
 from hdd_ros.cooperative import active_hub
 from hdd_ros.take import RawTaker
 
-__all__ = ['InputWaiter', 'LockstepTimeoutError']
+__all__ = ['REMOTE_CHECK_EVERY', 'InputWaiter', 'LockstepTimeoutError']
+
+REMOTE_CHECK_EVERY = 16
+"""Takes between two looks at a bus subscription's matched publishers (2-5 us a look)."""
 
 
 class LockstepTimeoutError(RuntimeError):
@@ -115,6 +118,10 @@ class InputWaiter:
         self._owners = [bus.owners(node, sub) if q is not None else None
                         for q, (_, sub) in zip(self._local, subscriptions, strict=True)]
         self._dds_ready = bus.dds_ready if bus is not None else set()
+        # Per bus subscription: a publisher of another process is matched (take from DDS at
+        # every take, as a node process does), looked at every REMOTE_CHECK_EVERY takes.
+        self._remote = [False] * len(self._subs)
+        self._remote_left = [0] * len(self._subs)
         self._last = -1
         self.pins: dict[int, bytes] = {}
         self.ignored = dict.fromkeys(self.names, 0)
@@ -142,12 +149,19 @@ class InputWaiter:
         """``(serialized message, publisher GID)`` from subscription ``i``, or None.
 
         On a hub's bus the messages of other processes come first (when a wait reported
-        them; DDS copies of local messages are dropped), then the local ones."""
+        them, or while a publisher of another process is matched; DDS copies of local
+        messages are dropped), then the local ones."""
         q = self._local[i]
         if q is None:
             return self._taker.take(self._pointers[i])
         pointer = self._pointers[i]
-        if pointer in self._dds_ready:
+        left = self._remote_left[i]
+        if left:
+            self._remote_left[i] = left - 1
+        else:
+            self._remote_left[i] = REMOTE_CHECK_EVERY - 1
+            self._remote[i] = self._subs[i].get_publisher_count() > len(self._owners[i])
+        if self._remote[i] or pointer in self._dds_ready:
             owners = self._owners[i]
             while (r := self._taker.take(pointer)) is not None:
                 if r[1] not in owners:
