@@ -55,6 +55,9 @@ def active_hub() -> Hub | None:
     return getattr(greenlet.getcurrent(), 'hdd_hub', None)
 
 
+_NONE: frozenset[int] = frozenset()
+
+
 class _Entities:
     """What a member waits on: subscription handles and pointers, the local queues of those
     that go through the hub's bus (with their pointers) and its guard (handle and pointer);
@@ -73,6 +76,8 @@ class _Entities:
 
     def ready(self, dds_ready: set[int]) -> frozenset[int]:
         """Pointers of the bus subscriptions with a local message or a DDS one reported."""
+        if not dds_ready and len(self.queues) == 1:  # the lockstep's case, without a loop
+            return self.bus_pointers if self.queues[0] else _NONE
         return frozenset(p for p, q in self.local if q or p in dds_ready)
 
 
@@ -114,7 +119,9 @@ class Hub:
         Scheduling rounds so far (resumptions from the bus and waits).
     """
 
-    WAIT_EVERY = 16
+    WAIT_EVERY = 64  # rounds between two waits while the bus keeps every member going
+    # (a wait that finds nothing new costs tens of us, as much as half a composed sample; in
+    # the lockstep a round resumes the plant or its peers, two rounds to a sample)
 
     def __init__(self, context: Any) -> None:
         if greenlet is None:
@@ -221,7 +228,10 @@ class Hub:
         if not self._context.ok():  # a signal shut every context down: resume them all
             return frozenset(), {e.guard_pointer for e in parked}
         size = (sum(len(e.handles) for e in parked), len(parked))
-        if size != self._ws_size:
+        if size[0] > self._ws_size[0] or size[1] > self._ws_size[1]:
+            # Grown only: which members are parked varies from wait to wait, and a new wait
+            # set costs several waits; unused slots stay empty.
+            size = (max(size[0], self._ws_size[0]), max(size[1], self._ws_size[1]))
             try:
                 self._ws = _rclpy.WaitSet(size[0], size[1], 0, 0, 0, 0, self._context.handle)
             except _rclpy.RCLError:  # the hub's context was shut down meanwhile
