@@ -5,21 +5,20 @@ each named node (:data:`hdd_bringup.processes.NODES`) in this one process, each 
 rclpy context initialised from its own ``ARGS`` (``--ros-args`` with its parameter files,
 ``-p`` overrides and namespace): every node keeps its name, parameters, topics, description,
 DDS participant, run token and pairing, and runs exactly the code it runs as a process of its
-own (:func:`hdd_ros.node.run_node`, the node's ``main``). Only the transport changes: Fast DDS
-delivers between endpoints of one process without its shared-memory transport (intraprocess
-delivery, on by default), so a sample crosses no process boundary and wakes no DDS listener
-thread.
+own (:func:`hdd_ros.node.run_node`, the node's ``main``). Only the transport changes: a sample
+crosses no process boundary and wakes no DDS listener thread.
 
 The nodes run as greenlets of the host's main thread (:class:`hdd_ros.cooperative.Hub`): a node
-that would block in its wait set parks in the hub, which waits once on every parked node's
-inputs and resumes the ones that have something to do. Fast DDS hands a sample to a reader of
-the same process within the publishing call, so a sample of the loop passes through the three
-nodes without a thread switch, a futex wake-up or a GIL hand-over (each of which costs more
-than a node's Python work). Without ``greenlet``, or with ``HDD_COMPOSE_THREADS=1`` in the
-environment, each node runs in a thread of its own instead, blocking in its own rcl wait set
-(which releases the GIL), and the host says so in one line. Either way the protocol logic is
-the nodes' own. The host behaves like :class:`hdd_bringup.graph.NodeGraph` does for separate
-processes:
+that would block in its wait set parks in the hub, which resumes it when its input is there.
+Their per-sample topics go through the hub's intra-process bus
+(:class:`hdd_ros.local.LocalBus`, as rclcpp's intra-process communication): a sample of the
+loop passes through the three nodes without a DDS publish and take, a thread switch, a futex
+wake-up or a GIL hand-over (each of which costs more than a node's Python work), and through
+DDS too for readers in other processes (a recorder). Without ``greenlet``, or with
+``HDD_COMPOSE_THREADS=1`` in the environment, each node runs in a thread of its own instead,
+blocking in its own rcl wait set (which releases the GIL) with Fast DDS between the nodes, and
+the host says so in one line. Either way the protocol logic is the nodes' own. The host
+behaves like :class:`hdd_bringup.graph.NodeGraph` does for separate processes:
 
 * SIGINT/SIGTERM (rclpy's handler, installed once for the process) triggers every node's wait
   set guard and shuts every context down: each node says ``interrupted ...`` in its one line;
