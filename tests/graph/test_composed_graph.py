@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import domain_processes, script_command
+from helpers import domain_processes, peer_command, script_command
 
 from hdd_bag import bag as hbag
 from hdd_bringup import compose
@@ -161,6 +161,22 @@ def test_a_composed_run_never_takes_a_stray(graph, composed_graph):
     _same(run.trace, simulate(sc), COLUMNS[:-3])
     assert 'joined run' not in (graph.log_dir / 'stray.err').read_text()
     assert 'stray' in graph.running()
+
+
+def test_a_rogue_publisher_beside_the_bus_is_counted_and_never_applied(graph, composed_graph):
+    """A process that answers every measurement on /hdd/u_linear with the awaited stamp (and
+    reads the measurements, so the bus writes them through DDS too): the composed plant takes
+    its messages from DDS beside the bus, counts them as foreign and applies only its
+    controller's."""
+    graph.start('rogue', peer_command('rogue', '--value', '5.0'))
+    sc = StepScenario(nn='paper-sim', duration_s=0.3)  # 3000 samples
+    run = composed_graph(sc)
+    _same(run.trace, simulate(sc), COLUMNS[:-3])
+    res = graph.wait(timeout_s=60, until=['rogue'])
+    sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
+    # What the rogue sent after the plant's last take is never counted; the rest is.
+    assert sent > 0 and sent / 2 <= run.summary['foreign']['/hdd/u_linear'] <= sent
+    assert run.summary['ignored']['/hdd/u_linear'] == 0
 
 
 def test_a_composed_run_by_hand_stops_on_a_collision(graph, tmp_path):

@@ -56,7 +56,8 @@ class LocalBus:
     ----------
     dds_ready : set of int
         Subscription pointers whose DDS history a wait reported non-empty and that have not
-        found it empty since (the hub adds, :meth:`take` removes).
+        found it empty since (the hub adds, :meth:`hdd_ros.waiter.InputWaiter.take_raw`
+        removes).
     """
 
     def __init__(self) -> None:
