@@ -193,6 +193,36 @@ def test_a_strangers_reader_gets_every_message_and_the_bus_no_copy(hub, bus_peer
     assert wait_b.ignored == {PING.name: 0}  # the DDS copies were dropped, not counted
 
 
+def test_a_subscription_of_a_member_without_a_queue_gets_every_message(hub, bus_peers,
+                                                                        rclpy_context):
+    """A subscription made under the hub but outside any waiter has no local queue: the bus
+    writes through DDS for it, as for a reader of another process."""
+    pairs, (pub_a, _) = bus_peers
+    made = {}
+
+    def subscribe():
+        node = Node('plain', context=rclpy_context, start_parameter_services=False)
+        made['node'], made['sub'] = node, create_subscription(node, PING)
+
+    hub.spawn(subscribe)
+    _run(hub)
+    try:
+        _wait_matched(pub_a, 2)
+        n = 50
+        _exchange(hub, pairs, n)
+        taker, seen = RawTaker(), []
+        end = time.monotonic() + 10.0
+        while len(seen) < n and time.monotonic() < end:
+            r = taker.take(made['sub'].handle.pointer)
+            if r is None:
+                time.sleep(0.01)
+                continue
+            seen.append(wire.CONTROL.decode(r[0]).u_v)
+        assert seen == [float(k) for k in range(n)]
+    finally:
+        made['node'].destroy_node()
+
+
 def test_a_strangers_publisher_beside_the_bus_is_counted_never_applied(hub, bus_peers,
                                                                         stranger):
     """A stranger publishing on b's input while the bus carries a's messages: b (pinned to

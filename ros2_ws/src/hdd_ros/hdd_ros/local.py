@@ -9,9 +9,10 @@ instead, like rclcpp's ``use_intra_process_comms``:
 * every node keeps its own publishers and subscriptions, so the ROS graph (and with it a
   recorder, ``ros2 topic``, discovery and pairing) sees the same endpoints as in separate
   processes;
-* a publisher writes through DDS too whenever a subscription of another process may read the
-  topic (another DDS participant among the topic's subscriptions, looked up when the number
-  of matched readers changes), so a recorder or a stranger's reader gets every message;
+* a publisher writes through DDS too whenever a subscription that the bus does not serve may
+  read the topic (another DDS participant among the topic's subscriptions, or more of this
+  process's than the bus has queues; looked up when the number of matched readers changes),
+  so a recorder or a stranger's reader gets every message;
 * a subscription takes its local messages, and its DDS messages too whenever its wait set
   reported them (a stranger's publisher, a recorder's acknowledgement): a DDS copy of a
   message that came through the bus already (same publisher GID) is dropped;
@@ -124,7 +125,7 @@ class LocalBus:
                 left, looked = every, t
                 now = (count(), self._generation)
                 if now != seen:
-                    external, sure = self._external(node, name, now[0])
+                    external, sure = self._external(node, name, now[0], len(queues))
                     seen = now if sure else (-1, -1)
                     if not sure:
                         left = 1  # the graph is behind the match: look again next time
@@ -134,15 +135,20 @@ class LocalBus:
 
         return write, queues
 
-    def _external(self, node: Any, name: str, matched: int) -> tuple[bool, bool]:
-        """Whether a subscription of another process may read topic ``name``, and whether the
-        answer is settled (the graph shows every matched reader) or must be asked again."""
+    def _external(self, node: Any, name: str, matched: int, on_bus: int
+                  ) -> tuple[bool, bool]:
+        """Whether a subscription that the bus does not serve may read topic ``name`` (one of
+        another process, or one of this process without a queue: ``on_bus`` queues serve the
+        topic), and whether the answer is settled (the graph shows every matched reader) or
+        must be asked again."""
         infos = node.get_subscriptions_info_by_topic(name)
         local = 0
         for info in infos:
             if participant(bytes(info.endpoint_gid)) not in self._participants:
                 return True, True
             local += 1
+        if local > on_bus:  # a subscription of a composed node that takes from DDS only
+            return True, True
         if matched > local:  # matched before the graph shows it: assume a stranger, ask again
             return True, False
         return False, True
