@@ -19,7 +19,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import domain_processes, peer_command, script_command
+from helpers import (
+    domain_processes,
+    open_gates,
+    peer_command,
+    script_command,
+    start_gated,
+    wait_for_log,
+)
 
 from hdd_bag import bag as hbag
 from hdd_bringup import compose
@@ -163,20 +170,28 @@ def test_a_composed_run_never_takes_a_stray(graph, composed_graph):
     assert 'stray' in graph.running()
 
 
-def test_a_rogue_publisher_beside_the_bus_is_counted_and_never_applied(graph, composed_graph):
+def test_a_rogue_publisher_beside_the_bus_is_counted_and_never_applied(graph, tmp_path):
     """A process that answers every measurement on /hdd/u_linear with the awaited stamp (and
     reads the measurements, so the bus writes them through DDS too): the composed plant takes
     its messages from DDS beside the bus, counts them as foreign and applies only its
-    controller's."""
-    graph.start('rogue', peer_command('rogue', '--value', '5.0'))
+    controller's. Plant and controller composed, the NN a process held at its gate, so the
+    handshake lasts until the rogue has matched the plant (discovery can take seconds)."""
     sc = StepScenario(nn='paper-sim', duration_s=0.3)  # 3000 samples
-    run = composed_graph(sc)
-    _same(run.trace, simulate(sc), COLUMNS[:-3])
-    res = graph.wait(timeout_s=60, until=['rogue'])
+    pfile = write_params_file(graph.log_dir / 'params.yaml', scenario_parameters(
+        sc, trace_path=tmp_path / 't.npz', run_id='test-run', startup_timeout_s=120.0))
+    nn = start_gated(graph, ['nn'], pfile)
+    graph.start_composed(COMPOSED, {n: {'params_files': [pfile]} for n in ('plant', 'controller')})
+    graph.start('rogue', peer_command('rogue', '--value', '5.0'))
+    wait_for_log(graph, 'rogue', 'rogue: matched the plant')
+    open_gates(nn)
+    res = graph.wait(timeout_s=300)
+    assert res.ok, res.describe()
     sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
+    tr, summary = load_trace(tmp_path / 't.npz')
     # What the rogue sent after the plant's last take is never counted; the rest is.
-    assert sent > 0 and sent / 2 <= run.summary['foreign']['/hdd/u_linear'] <= sent
-    assert run.summary['ignored']['/hdd/u_linear'] == 0
+    assert sent > 0 and sent / 2 <= summary['foreign']['/hdd/u_linear'] <= sent
+    assert summary['ignored']['/hdd/u_linear'] == 0
+    _same(tr, simulate(sc), COLUMNS[:-3])
 
 
 def test_a_composed_run_by_hand_stops_on_a_collision(graph, tmp_path):
@@ -184,7 +199,9 @@ def test_a_composed_run_by_hand_stops_on_a_collision(graph, tmp_path):
     the composed controller's are two answers for /hdd/u_linear: the plant stops the run
     naming both nodes, with exit 1 and one line, as separate processes do."""
     _stray_controller(graph)
-    sc = StepScenario(nn='off', duration_s=2.0)
+    # Long enough for any discovery delay (the stray answers the first probe it hears, up to
+    # seconds after the start); the collision ends the run long before its end.
+    sc = StepScenario(nn='off', duration_s=30.0)
     params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', timeout_s=60.0,
                                  run_token='')
     for section in params.values():

@@ -18,7 +18,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import domain_processes as _graph_processes
-from helpers import gated_command, peer_command, script_command, wait_for_file, wait_for_log
+from helpers import (
+    gated_command,
+    open_gates,
+    peer_command,
+    script_command,
+    start_gated,
+    wait_for_file,
+    wait_for_log,
+)
 from helpers.fakes import Listener
 
 from hdd_bringup.graph import NODES, GraphError, NodeGraph, node_command
@@ -53,23 +61,6 @@ def _start(graph, sc: StepScenario, trace: Path, **kw) -> dict:
     for name in params:
         graph.start_node(name, params_files=[pfile])
     return params
-
-
-def _start_gated(graph, names, pfile: Path) -> list[tuple[Path, subprocess.Popen]]:
-    """Start nodes that import their modules now and run once :func:`_open` says so."""
-    gated = []
-    for name in names:
-        gate = graph.log_dir / f'{name}.go'
-        gated.append((gate, graph.start(name, gated_command(
-            node_command(*NODES[name], params_files=[pfile]), gate))))
-    return gated
-
-
-def _open(gated: list[tuple[Path, subprocess.Popen]]) -> None:
-    for gate, proc in gated:
-        wait_for_file(gate.with_suffix('.imported'), proc)
-    for gate, _ in gated:
-        gate.touch()
 
 
 # --------------------------------------------------------------------------------------------
@@ -150,9 +141,9 @@ def test_missing_controller_is_a_timeout_naming_the_topic(graph, tmp_path):
     params = scenario_parameters(sc, trace_path=tmp_path / 't.npz', startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('nn', params_files=[pfile])
-    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the NN's
+    plant = start_gated(graph, ['plant'], pfile)  # its imports alongside the NN's
     wait_for_log(graph, 'nn', 'waiting for the plant')  # only the controller is missing
-    _open(plant)
+    open_gates(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     plant = res.processes['plant']
     assert plant.returncode == 1 and not plant.stopped
@@ -202,9 +193,9 @@ def test_stale_duplicated_and_awaited_messages_of_a_stranger_are_ignored(graph, 
         startup_timeout_s=120.0))
     graph.start_node('plant', params_files=[pfile])
     graph.start('injector', peer_command('inject', '--nn', '--min-k', '100'))
-    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
+    peers = start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
     wait_for_log(graph, 'injector', 'inject: matched the plant')
-    _open(peers)
+    open_gates(peers)
     wait_for_log(graph, 'plant', 'step 0')
     os.killpg(graph.pid('plant'), signal.SIGSTOP)
     try:
@@ -234,9 +225,9 @@ def test_a_rogue_publisher_with_the_awaited_stamps_is_never_applied(graph, tmp_p
         sc, trace_path=tmp_path / 't.npz', run_id='test-run', startup_timeout_s=120.0))
     graph.start_node('plant', params_files=[pfile])
     graph.start('rogue', peer_command('rogue', '--value', '5.0'))
-    peers = _start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
+    peers = start_gated(graph, ('controller', 'nn'), pfile)  # their imports meanwhile
     wait_for_log(graph, 'rogue', 'rogue: matched the plant')
-    _open(peers)
+    open_gates(peers)
     res = graph.wait(timeout_s=300)
     assert res.ok, res.describe()
     sent = json.loads(res.processes['rogue'].stdout.strip().splitlines()[-1])['sent']
@@ -346,9 +337,9 @@ def test_recorder_is_a_required_peer_of_the_handshake(graph, tmp_path):
                                  startup_timeout_s=STARTUP_S)
     pfile = write_params(graph.log_dir / 'params.yaml', params)
     graph.start_node('controller', params_files=[pfile])
-    plant = _start_gated(graph, ['plant'], pfile)  # its imports alongside the controller's
+    plant = start_gated(graph, ['plant'], pfile)  # its imports alongside the controller's
     wait_for_log(graph, 'controller', 'waiting for the plant')
-    _open(plant)
+    open_gates(plant)
     res = graph.wait(timeout_s=120, until=['plant'])
     assert res.processes['plant'].returncode == 1
     assert ('plant: error: timeout: no message on /hdd/recorder_ack answering the start '

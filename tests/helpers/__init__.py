@@ -54,6 +54,27 @@ def gated_command(argv: list[str], gate: Path) -> list[str]:
     return [argv[0], '-c', _GATED, str(gate), argv[2], *argv[3:]]
 
 
+def start_gated(graph, names, pfile: Path) -> list[tuple[Path, subprocess.Popen]]:
+    """Start nodes of ``graph`` (names of ``hdd_bringup.graph.NODES``, parameter file
+    ``pfile``) that import their modules now and run once :func:`open_gates` says so."""
+    from hdd_bringup.graph import NODES, node_command
+
+    gated = []
+    for name in names:
+        gate = graph.log_dir / f'{name}.go'
+        gated.append((gate, graph.start(name, gated_command(
+            node_command(*NODES[name], params_files=[pfile]), gate))))
+    return gated
+
+
+def open_gates(gated: list[tuple[Path, subprocess.Popen]]) -> None:
+    """Let the nodes of :func:`start_gated` run, once each has imported its module."""
+    for gate, proc in gated:
+        wait_for_file(gate.with_suffix('.imported'), proc)
+    for gate, _ in gated:
+        gate.touch()
+
+
 def wait_for_file(path: Path, proc, timeout: float = 120.0) -> None:
     """Wait until ``path`` exists (``proc``, a Popen, must not end meanwhile)."""
     end = time.monotonic() + timeout
