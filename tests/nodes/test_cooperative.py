@@ -82,6 +82,14 @@ def bus_peers(hub, rclpy_context):
 
     hub.spawn(make)
     _run(hub)
+    # Matched, and shown by the ROS graph: the bus's first look at its readers is then
+    # settled (a reader matched before the graph shows it counts as a stranger's for a while).
+    a = made['nodes'][0]
+    end = time.monotonic() + 30.0
+    while not all(p.get_subscription_count() and a.get_subscriptions_info_by_topic(p.topic_name)
+                  for p in made['pubs']):
+        assert time.monotonic() < end, 'no match'
+        time.sleep(0.01)
     try:
         yield made['pairs'], made['pubs']
     finally:
@@ -258,7 +266,7 @@ def test_a_bus_subscription_takes_from_a_matched_publisher_of_another_process(hu
     evil = create_publisher(stranger, PONG)
     _wait_matched(evil)
     evil.publish(_control(3, 7.0))
-    time.sleep(0.2)  # delivered into a's DDS history by now
+    assert wait_a.wait(30.0) == [0]  # in a's DDS history (a wait outside the hub takes nothing)
     got = []
     hub.spawn(lambda: got.append(wait_a.take(0)))
     _run(hub)
