@@ -98,9 +98,10 @@ class Hub:
       signal.
 
     The callers treat a reported subscription as one to *try* (:meth:`InputWaiter.wait`'s
-    callers take until nothing is left). A signal also shuts every context down, so a take or
-    publish of a member that runs from the bus fails meanwhile, which the nodes already
-    report as an interruption.
+    callers take until nothing is left). A signal also shuts every context down: a member
+    that keeps going from the bus meets it at the next wait, or sooner when a DDS write or
+    take, or its look at a topic's readers or publishers (every 16 writes or takes), fails on
+    the shut-down context, which the nodes already report as an interruption.
 
     Parameters
     ----------
